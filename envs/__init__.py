@@ -1,0 +1,81 @@
+"""Environments with Brax's `Env` interface (`reset(key)`, `step(state, action)`), pure and vmappable.
+
+`make(name, **kwargs)` builds one unbatched environment; the training loop batches it with vmap and
+adds the time limit, action rescaling and automatic resets from `envs.wrappers`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from brax.envs.base import Env
+
+_BRAX_MJX = (
+    "ant",
+    "halfcheetah",
+    "hopper",
+    "walker2d",
+    "humanoid",
+    "inverted_pendulum",
+    "inverted_double_pendulum",
+)
+
+
+class UnknownEnvError(ValueError):
+    pass
+
+
+def _brax(name: str) -> Callable[..., Env]:
+    def factory(**kwargs) -> Env:
+        from brax import envs as brax_envs
+
+        return brax_envs.get_environment(name, backend="mjx", **kwargs)
+
+    return factory
+
+
+def _pendulum(**kwargs) -> Env:
+    from envs.pendulum import Pendulum
+
+    return Pendulum(**kwargs)
+
+
+def _probe(cls_name: str) -> Callable[..., Env]:
+    def factory(**kwargs) -> Env:
+        from envs import probes
+
+        return getattr(probes, cls_name)(**kwargs)
+
+    return factory
+
+
+_REGISTRY: dict[str, Callable[..., Env]] = {
+    **{name: _brax(name) for name in _BRAX_MJX},
+    # The same Brax tasks under explicit names, which stay when the project's own suite takes the
+    # short names.
+    **{f"brax-{name}": _brax(name) for name in _BRAX_MJX},
+    "pendulum": _pendulum,
+    "probe-constant": _probe("ConstantReward"),
+    "probe-action": _probe("RewardIsAction"),
+    "probe-two-step": _probe("TwoStep"),
+}
+
+
+def names() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def check_name(name: str) -> None:
+    if name not in _REGISTRY:
+        raise UnknownEnvError(f"unknown environment {name!r}; known: {', '.join(names())}")
+
+
+def make(name: str, **kwargs) -> Env:
+    """Builds the environment registered under `name` (see `names()`)."""
+    check_name(name)
+    return _REGISTRY[name](**kwargs)
+
+
+def register(name: str, factory: Callable[..., Env]) -> None:
+    """Adds a user environment factory under `name`."""
+    _REGISTRY[name] = factory

@@ -1,0 +1,136 @@
+"""Wrappers that turn a Brax-style environment into what the training loop needs.
+
+Composition used by `sac_jax`: AutoReset(TimeFeature?(TimeLimit(ActionRescale(env)))).
+All are pure and act on one unbatched environment; the caller vmaps.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.base import Env, State, Wrapper
+
+
+def action_bounds(env: Env) -> tuple[np.ndarray, np.ndarray]:
+    """The environment's control range (low, high), each (A,)."""
+    base = env.unwrapped
+    if hasattr(base, "action_low"):
+        return np.asarray(base.action_low, np.float32), np.asarray(base.action_high, np.float32)
+    sys = getattr(base, "sys", None)
+    ctrl_range = getattr(getattr(sys, "actuator", None), "ctrl_range", None)
+    if ctrl_range is not None:
+        ctrl_range = np.asarray(ctrl_range, np.float32)
+        return ctrl_range[:, 0], ctrl_range[:, 1]
+    ones = np.ones((env.action_size,), np.float32)
+    return -ones, ones
+
+
+class ActionRescale(Wrapper):
+    """Maps actions from [-1, 1] to the environment's control range (report section 3.8)."""
+
+    def __init__(self, env: Env):
+        super().__init__(env)
+        low, high = action_bounds(env)
+        self._center = jnp.asarray((high + low) / 2)
+        self._half_range = jnp.asarray((high - low) / 2)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        return self.env.step(state, self._center + self._half_range * action)
+
+
+class TimeLimit(Wrapper):
+    """Ends episodes after `episode_length` steps and flags them in info["truncation"].
+
+    A truncated step has done = 1 and truncation = 1; a true termination has done = 1 and
+    truncation = 0, so a learner bootstraps through the first and not the second.
+    """
+
+    def __init__(self, env: Env, episode_length: int):
+        super().__init__(env)
+        self.episode_length = episode_length
+
+    def reset(self, rng: jax.Array) -> State:
+        state = self.env.reset(rng)
+        state.info["steps"] = jnp.zeros((), jnp.int32)
+        state.info["truncation"] = jnp.zeros((), jnp.float32)
+        return state
+
+    def step(self, state: State, action: jax.Array) -> State:
+        steps = state.info["steps"]
+        state = self.env.step(state, action)
+        steps = steps + 1
+        terminated = state.done.astype(jnp.float32)
+        out_of_time = (steps >= self.episode_length).astype(jnp.float32)
+        state.info["steps"] = steps
+        state.info["truncation"] = out_of_time * (1.0 - terminated)
+        return state.replace(done=jnp.maximum(terminated, out_of_time))
+
+
+class TimeFeature(Wrapper):
+    """Appends the remaining fraction of the episode, 1 - t / T, to the observation.
+
+    The time-aware observation of Pardo et al. (report section 5.3). Must wrap a TimeLimit.
+    """
+
+    def __init__(self, env: Env, episode_length: int):
+        super().__init__(env)
+        self.episode_length = episode_length
+
+    def _with_time(self, state: State) -> State:
+        remaining = 1.0 - state.info["steps"].astype(jnp.float32) / self.episode_length
+        return state.replace(obs=jnp.concatenate([state.obs, remaining[None]], axis=-1))
+
+    def reset(self, rng: jax.Array) -> State:
+        return self._with_time(self.env.reset(rng))
+
+    def step(self, state: State, action: jax.Array) -> State:
+        inner = state.replace(obs=state.obs[..., :-1])
+        return self._with_time(self.env.step(inner, action))
+
+    @property
+    def observation_size(self) -> int:
+        return self.env.observation_size + 1
+
+
+class AutoReset(Wrapper):
+    """Starts a fresh random episode after each `done`, keeping the finished episode's last obs.
+
+    Every episode draws its own reset key, so reset noise differs between episodes. After a step,
+    info["terminal_obs"] is the observation the transition actually led to (the final observation
+    when the episode ended there), while `obs` is already the first observation of the next episode.
+    `reward`, `done` and info["truncation"] describe the step just taken.
+    """
+
+    def reset(self, rng: jax.Array) -> State:
+        rng, reset_rng = jax.random.split(rng)
+        state = self.env.reset(reset_rng)
+        state.info["reset_key"] = rng
+        state.info["terminal_obs"] = state.obs
+        return state
+
+    def step(self, state: State, action: jax.Array) -> State:
+        key, reset_key = jax.random.split(state.info["reset_key"])
+        inner = state.replace(info={k: v for k, v in state.info.items() if k not in _OWN_KEYS})
+        stepped = self.env.step(inner, action)
+        fresh = self.env.reset(reset_key)
+        done = stepped.done.astype(bool)
+
+        def pick(fresh_leaf, stepped_leaf):
+            cond = jnp.reshape(done, done.shape + (1,) * (stepped_leaf.ndim - done.ndim))
+            return jnp.where(cond, fresh_leaf, stepped_leaf)
+
+        info = dict(stepped.info)
+        for name, value in stepped.info.items():
+            if name != "truncation" and name in fresh.info:
+                info[name] = jax.tree.map(pick, fresh.info[name], value)
+        info["reset_key"] = key
+        info["terminal_obs"] = stepped.obs
+        return stepped.replace(
+            pipeline_state=jax.tree.map(pick, fresh.pipeline_state, stepped.pipeline_state),
+            obs=pick(fresh.obs, stepped.obs),
+            info=info,
+        )
+
+
+_OWN_KEYS = ("reset_key", "terminal_obs")

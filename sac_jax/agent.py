@@ -1,0 +1,202 @@
+"""The SAC agent: its state pytree, its initialisation, its policy and its pure update."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from sac_jax import distributions, losses, normalizer
+from sac_jax.config import SACConfig
+from sac_jax.networks import Actor, Critic
+from sac_jax.replay import Transition
+
+OPTIMIZERS: dict[str, Callable[[float], optax.GradientTransformation]] = {
+    "adam": optax.adam,
+    "amsgrad": optax.amsgrad,
+}
+
+Metrics = dict[str, jax.Array]
+
+
+class SACState(NamedTuple):
+    """Every array of the agent that changes during training."""
+
+    actor_params: dict
+    critic_params: dict
+    target_critic_params: dict
+    log_alpha: jax.Array  # ()
+    actor_opt_state: optax.OptState
+    critic_opt_state: optax.OptState
+    alpha_opt_state: optax.OptState
+    obs_stats: normalizer.RunningStats
+    step: jax.Array  # () int32: updates applied
+
+
+class Agent(NamedTuple):
+    """Pure functions over SACState, built once by `make_agent`."""
+
+    init: Callable[[jax.Array], SACState]
+    update: Callable[[SACState, Transition, jax.Array], tuple[SACState, Metrics]]
+    act: Callable[[SACState, jax.Array, jax.Array], jax.Array]
+    act_deterministic: Callable[[SACState, jax.Array], jax.Array]
+    actor: Actor
+    critic: Critic
+
+
+def default_target_entropy(action_size: int) -> float:
+    return -float(action_size)
+
+
+def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
+    actor = Actor(
+        action_size, config.hidden_sizes, config.activation, config.init, config.log_std_mode
+    )
+    critic = Critic(
+        config.n_critics,
+        config.hidden_sizes,
+        config.activation,
+        config.init,
+        config.critic_layer_norm,
+    )
+    make_opt = OPTIMIZERS[config.optimizer]
+    actor_opt = make_opt(config.actor_lr)
+    critic_opt = make_opt(config.critic_lr)
+    alpha_opt = make_opt(config.alpha_lr)
+    target_entropy = (
+        default_target_entropy(action_size)
+        if config.target_entropy is None
+        else float(config.target_entropy)
+    )
+
+    def normalize(state: SACState, obs: jax.Array) -> jax.Array:
+        if not config.normalize_observations:
+            return obs
+        return normalizer.normalize(state.obs_stats, obs)
+
+    def init(key: jax.Array) -> SACState:
+        key_actor, key_critic = jax.random.split(key)
+        obs = jnp.zeros((1, obs_size), jnp.float32)
+        action = jnp.zeros((1, action_size), jnp.float32)
+        actor_params = actor.init(key_actor, obs)
+        critic_params = critic.init(key_critic, obs, action)
+        log_alpha = jnp.log(jnp.asarray(config.alpha, jnp.float32))
+        return SACState(
+            actor_params=actor_params,
+            critic_params=critic_params,
+            target_critic_params=critic_params,
+            log_alpha=log_alpha,
+            actor_opt_state=actor_opt.init(actor_params),
+            critic_opt_state=critic_opt.init(critic_params),
+            alpha_opt_state=alpha_opt.init(log_alpha),
+            obs_stats=normalizer.init(obs_size),
+            step=jnp.zeros((), jnp.int32),
+        )
+
+    def update(state: SACState, batch: Transition, key: jax.Array) -> tuple[SACState, Metrics]:
+        """One SAC gradient step on a batch; pure, jit-able, vmap-able over seeds.
+
+        The three updates run in sequence, as in Spinning Up's pseudocode:
+          1. critic: the target uses the target critics and a' ~ pi(.|s') from the actor *before*
+             this step, with the current alpha; only the critic parameters are differentiated.
+          2. actor: the loss sees the critics *already updated* in step 1 (held constant) and the
+             current alpha; only the actor parameters are differentiated.
+          3. alpha (when tuned): uses the log-probs of the actions sampled in step 2, i.e. of the
+             actor before its update; only log(alpha) is differentiated.
+        Then the target critics move toward the updated critics by Polyak averaging with tau.
+        Observations are normalised with the statistics in `state.obs_stats` when enabled; the
+        statistics themselves are updated by the data collector, not here.
+        """
+        key_next, key_actor = jax.random.split(key)
+        obs = normalize(state, batch.obs)
+        next_obs = normalize(state, batch.next_obs)
+        alpha = jnp.exp(state.log_alpha)
+
+        # 1. Critic.
+        next_loc, next_log_std = actor.apply(state.actor_params, next_obs)
+        next_action, next_log_prob = distributions.sample_and_log_prob(
+            next_loc, next_log_std, key_next
+        )
+        next_q = critic.apply(state.target_critic_params, next_obs, next_action)
+        target = losses.soft_q_target(
+            config.reward_scale * batch.reward,
+            batch.terminal,
+            next_q,
+            next_log_prob,
+            alpha,
+            config.discount,
+        )
+        (critic_loss, q), critic_grads = jax.value_and_grad(losses.critic_loss, has_aux=True)(
+            state.critic_params, critic.apply, obs, batch.action, target
+        )
+        critic_updates, critic_opt_state = critic_opt.update(
+            critic_grads, state.critic_opt_state, state.critic_params
+        )
+        critic_params = optax.apply_updates(state.critic_params, critic_updates)
+
+        # 2. Actor, against the updated critics.
+        (actor_loss, log_prob), actor_grads = jax.value_and_grad(losses.actor_loss, has_aux=True)(
+            state.actor_params, actor.apply, critic_params, critic.apply, obs, alpha, key_actor
+        )
+        actor_updates, actor_opt_state = actor_opt.update(
+            actor_grads, state.actor_opt_state, state.actor_params
+        )
+        actor_params = optax.apply_updates(state.actor_params, actor_updates)
+
+        # 3. Alpha.
+        metrics: Metrics = {}
+        log_alpha, alpha_opt_state = state.log_alpha, state.alpha_opt_state
+        if config.autotune_alpha:
+            alpha_loss, alpha_grad = jax.value_and_grad(losses.alpha_loss)(
+                state.log_alpha, log_prob, target_entropy
+            )
+            alpha_update, alpha_opt_state = alpha_opt.update(
+                alpha_grad, state.alpha_opt_state, state.log_alpha
+            )
+            log_alpha = optax.apply_updates(state.log_alpha, alpha_update)
+            metrics["alpha_loss"] = alpha_loss
+
+        target_critic_params = optax.incremental_update(
+            critic_params, state.target_critic_params, config.tau
+        )
+        new_state = SACState(
+            actor_params=actor_params,
+            critic_params=critic_params,
+            target_critic_params=target_critic_params,
+            log_alpha=log_alpha,
+            actor_opt_state=actor_opt_state,
+            critic_opt_state=critic_opt_state,
+            alpha_opt_state=alpha_opt_state,
+            obs_stats=state.obs_stats,
+            step=state.step + 1,
+        )
+        metrics.update(
+            critic_loss=critic_loss,
+            actor_loss=actor_loss,
+            alpha=alpha,
+            entropy=-jnp.mean(log_prob),
+            q_mean=jnp.mean(q),
+            target_q_mean=jnp.mean(target),
+        )
+        return new_state, metrics
+
+    def act(state: SACState, obs: jax.Array, key: jax.Array) -> jax.Array:
+        """A stochastic action in [-1, 1]^A for exploration."""
+        loc, log_std = actor.apply(state.actor_params, normalize(state, obs))
+        action, _ = distributions.sample_and_log_prob(loc, log_std, key)
+        return action
+
+    def act_deterministic(state: SACState, obs: jax.Array) -> jax.Array:
+        """tanh(mean), in [-1, 1]^A, for evaluation."""
+        loc, _ = actor.apply(state.actor_params, normalize(state, obs))
+        return distributions.mode(loc)
+
+    return Agent(init, update, act, act_deterministic, actor, critic)
+
+
+def make_update(config: SACConfig, obs_size: int, action_size: int):
+    """Returns `update(state, batch, key) -> (state, metrics)`; see `make_agent` for its contract."""
+    return make_agent(config, obs_size, action_size).update

@@ -1,0 +1,99 @@
+"""Configuration: one frozen dataclass for the algorithm, one for a training run.
+
+Every field's docstring is its `--help` text in `train.py`. Derived values come from functions
+(see `sac_jax.loop`), never from mutating a config.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class SACConfig:
+    """Soft Actor-Critic: networks, losses and optimisers."""
+
+    hidden_sizes: tuple[int, ...] = (256, 256)
+    """Widths of the hidden layers of the policy and of each critic."""
+    activation: str = "relu"
+    """Hidden-layer activation: relu, selu, elu, gelu, silu or tanh."""
+    init: str = "report"
+    """Weight initialisation: 'report' (uniform +-1/sqrt(fan_in), small uniform last layers) or
+    'flax' (LeCun normal, zero bias; the SNN paper's choice for selu)."""
+    critic_layer_norm: bool = False
+    """Apply LayerNorm after every hidden layer of the critics."""
+    n_critics: int = 2
+    """Number of Q networks; the target takes the minimum over all of them."""
+    log_std_mode: str = "clip"
+    """How the policy's log-std is kept in [-20, 2]: 'clip' or 'tanh' (smooth rescaling)."""
+    optimizer: str = "adam"
+    """Optimiser for every network: 'adam' or 'amsgrad'."""
+    actor_lr: float = 3e-4
+    """Learning rate of the policy."""
+    critic_lr: float = 3e-4
+    """Learning rate of the critics."""
+    alpha_lr: float = 3e-4
+    """Learning rate of log(alpha) when alpha is tuned."""
+    discount: float = 0.99
+    """Discount factor gamma, in (0, 1]."""
+    tau: float = 0.005
+    """Polyak coefficient: target <- (1 - tau) * target + tau * online (Spinning Up's polyak = 1 - tau)."""
+    batch_size: int = 256
+    """Transitions per gradient update."""
+    alpha: float = 0.2
+    """Entropy coefficient: its fixed value, or its starting value when autotune_alpha is on."""
+    autotune_alpha: bool = True
+    """Tune alpha toward target_entropy by gradient descent; off keeps alpha fixed."""
+    target_entropy: float | None = None
+    """Entropy the tuned alpha aims for; default -|A| (minus the number of action dimensions)."""
+    reward_scale: float = 1.0
+    """Factor applied to rewards inside the critic target."""
+    normalize_observations: bool = False
+    """Normalise observations with running mean/std statistics kept in the agent's state."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """A training run: environment, data collection, evaluation and output."""
+
+    env: str = "ant"
+    """Environment name (see `envs.names()`)."""
+    seed: int = 0
+    """Seed of the first agent; agent k uses seed + k."""
+    num_seeds: int = 1
+    """Independent agents trained together in one compiled program (vmap)."""
+    total_steps: int = 1_000_000
+    """Environment steps per agent, summed over its parallel environments."""
+    num_envs: int = 1
+    """Parallel environments per agent, stepped as one batch inside jit."""
+    updates_per_step: int = 1
+    """Gradient updates after each batched environment step (one step of all num_envs envs)."""
+    start_steps: int = 10_000
+    """Environment steps that use uniform random actions before the policy takes over."""
+    learning_starts: int = 1_000
+    """Transitions collected before the first update (the warm-up)."""
+    buffer_size: int = 1_000_000
+    """Replay capacity in transitions; the oldest are overwritten once full."""
+    episode_length: int = 1000
+    """Time limit of an episode; reaching it truncates (bootstraps) rather than terminates."""
+    time_feature: bool = False
+    """Append the remaining fraction of the episode to the observation (report section 5.3)."""
+    eval_every: int = 10_000
+    """Environment steps between evaluations (and rows of progress.csv)."""
+    eval_episodes: int = 10
+    """Deterministic-policy episodes per evaluation, run on separate environments."""
+    output_dir: str | None = None
+    """Run directory; default runs/<env>-<timestamp>. It must not exist yet."""
+    sac: SACConfig = dataclasses.field(default_factory=SACConfig)
+    """Algorithm settings."""
+
+
+def to_dict(config: TrainConfig) -> dict:
+    return dataclasses.asdict(config)
+
+
+def from_dict(data: dict) -> TrainConfig:
+    sac = dict(data.get("sac", {}))
+    if "hidden_sizes" in sac:
+        sac["hidden_sizes"] = tuple(sac["hidden_sizes"])
+    return TrainConfig(**{**data, "sac": SACConfig(**sac)})

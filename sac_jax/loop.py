@@ -1,0 +1,177 @@
+"""The compiled collect-and-update loop.
+
+`make_trainer(config, env)` returns jitted, seed-vmapped functions; Python calls them between
+chunks only (for logging, evaluation and checkpoints). One chunk is a `lax.scan` over batched
+environment steps, each followed by `updates_per_step` gradient updates, with no host sync inside.
+Every array of the carry has a leading axis of size `num_seeds`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from brax.envs.base import Env, State
+
+from envs import wrappers
+from sac_jax import normalizer, replay
+from sac_jax.agent import Agent, SACState, make_agent
+from sac_jax.config import TrainConfig
+from sac_jax.replay import ReplayState, Transition
+
+
+class Carry(NamedTuple):
+    sac: SACState
+    env_state: State
+    buffer: ReplayState
+    key: jax.Array
+    env_steps: jax.Array  # () int32: transitions collected by this agent
+
+
+class EvalResult(NamedTuple):
+    episode_return: jax.Array  # (num_seeds, eval_episodes)
+    episode_length: jax.Array  # (num_seeds, eval_episodes)
+
+
+class Schedule(NamedTuple):
+    """How a run's env steps divide into the prefill and the training chunks."""
+
+    prefill_steps: int  # batched env steps of the warm-up, before any update
+    chunk_steps: int  # batched env steps per training chunk
+    num_chunks: int
+
+    def env_steps_after(self, chunk: int, num_envs: int) -> int:
+        return (self.prefill_steps + chunk * self.chunk_steps) * num_envs
+
+
+def make_schedule(config: TrainConfig) -> Schedule:
+    prefill = math.ceil(config.learning_starts / config.num_envs)
+    chunk = max(1, config.eval_every // config.num_envs)
+    remaining = max(0, config.total_steps - prefill * config.num_envs)
+    return Schedule(prefill, chunk, math.ceil(remaining / (chunk * config.num_envs)))
+
+
+def wrap_for_training(env: Env, config: TrainConfig) -> Env:
+    env = wrappers.TimeLimit(wrappers.ActionRescale(env), config.episode_length)
+    if config.time_feature:
+        env = wrappers.TimeFeature(env, config.episode_length)
+    return env
+
+
+class Trainer(NamedTuple):
+    agent: Agent
+    schedule: Schedule
+    init: Callable[[jax.Array], Carry]  # (num_seeds, 2) keys -> carry
+    prefill: Callable[[Carry], Carry]
+    train_chunk: Callable[[Carry], tuple[Carry, dict]]  # metrics averaged over the chunk
+    evaluate: Callable[[Carry, jax.Array], EvalResult]  # (num_seeds, 2) keys
+    obs_size: int
+    action_size: int
+
+
+def make_trainer(config: TrainConfig, env: Env) -> Trainer:
+    """Builds the compiled pieces of a run of `config` on the unbatched environment `env`."""
+    sac = config.sac
+    episode_env = wrap_for_training(env, config)
+    train_env = wrappers.AutoReset(episode_env)
+    obs_size, action_size = episode_env.observation_size, env.action_size
+    agent = make_agent(sac, obs_size, action_size)
+    schedule = make_schedule(config)
+    n, k = config.num_envs, config.updates_per_step
+
+    def init_one(key: jax.Array) -> Carry:
+        key, key_agent, key_env = jax.random.split(key, 3)
+        env_state = jax.vmap(train_env.reset)(jax.random.split(key_env, n))
+        example = replay.transition_spec(obs_size, action_size)
+        return Carry(
+            sac=agent.init(key_agent),
+            env_state=env_state,
+            buffer=replay.init(config.buffer_size, example),
+            key=key,
+            env_steps=jnp.zeros((), jnp.int32),
+        )
+
+    def collect(carry: Carry) -> Carry:
+        key, key_policy, key_random = jax.random.split(carry.key, 3)
+        obs = carry.env_state.obs  # (n, obs)
+        policy_action = agent.act(carry.sac, obs, key_policy)
+        random_action = jax.random.uniform(key_random, policy_action.shape, minval=-1.0, maxval=1.0)
+        action = jnp.where(carry.env_steps < config.start_steps, random_action, policy_action)
+        env_state = jax.vmap(train_env.step)(carry.env_state, action)
+        truncation = env_state.info["truncation"]
+        transition = Transition(
+            obs=obs,
+            action=action,
+            reward=env_state.reward,
+            next_obs=env_state.info["terminal_obs"],
+            terminal=env_state.done * (1.0 - truncation),
+        )
+        sac_state = carry.sac
+        if sac.normalize_observations:
+            sac_state = sac_state._replace(obs_stats=normalizer.update(sac_state.obs_stats, obs))
+        return Carry(
+            sac=sac_state,
+            env_state=env_state,
+            buffer=replay.insert(carry.buffer, transition),
+            key=key,
+            env_steps=carry.env_steps + n,
+        )
+
+    def prefill_one(carry: Carry) -> Carry:
+        return jax.lax.fori_loop(0, schedule.prefill_steps, lambda _, c: collect(c), carry)
+
+    def train_step(carry: Carry, _) -> tuple[Carry, dict]:
+        carry = collect(carry)
+        key, key_sample, key_update = jax.random.split(carry.key, 3)
+        # One draw of indices for all k updates of this step, then a scan over them.
+        batches = replay.sample(carry.buffer, key_sample, (k, sac.batch_size))
+
+        def update_step(sac_state, xs):
+            batch, update_key = xs
+            return agent.update(sac_state, batch, update_key)
+
+        sac_state, metrics = jax.lax.scan(
+            update_step, carry.sac, (batches, jax.random.split(key_update, k))
+        )
+        return carry._replace(sac=sac_state, key=key), jax.tree.map(jnp.mean, metrics)
+
+    def train_chunk_one(carry: Carry) -> tuple[Carry, dict]:
+        carry, metrics = jax.lax.scan(train_step, carry, None, length=schedule.chunk_steps)
+        return carry, jax.tree.map(jnp.mean, metrics)
+
+    def evaluate_one(carry: Carry, key: jax.Array) -> EvalResult:
+        state = jax.vmap(episode_env.reset)(jax.random.split(key, config.eval_episodes))
+
+        def step(c, _):
+            state, alive, total, length = c
+            action = agent.act_deterministic(carry.sac, state.obs)
+            state = jax.vmap(episode_env.step)(state, action)
+            total = total + jnp.where(alive, state.reward, 0.0)
+            length = length + alive.astype(jnp.int32)
+            alive = alive & (state.done == 0)
+            return (state, alive, total, length), None
+
+        alive = jnp.ones((config.eval_episodes,), bool)
+        zeros = jnp.zeros((config.eval_episodes,), jnp.float32)
+        init = (state, alive, zeros, zeros.astype(jnp.int32))
+        (_, _, total, length), _ = jax.lax.scan(step, init, None, length=config.episode_length)
+        return EvalResult(total, length)
+
+    return Trainer(
+        agent=agent,
+        schedule=schedule,
+        init=jax.jit(jax.vmap(init_one)),
+        prefill=jax.jit(jax.vmap(prefill_one), donate_argnums=0),
+        train_chunk=jax.jit(jax.vmap(train_chunk_one), donate_argnums=0),
+        evaluate=jax.jit(jax.vmap(evaluate_one)),
+        obs_size=obs_size,
+        action_size=action_size,
+    )
+
+
+def seed_keys(seed: int, num_seeds: int) -> jax.Array:
+    """(num_seeds, 2) keys: agent i is seeded with seed + i, so any agent can be rerun alone."""
+    return jnp.stack([jax.random.PRNGKey(seed + i) for i in range(num_seeds)])

@@ -1,0 +1,72 @@
+"""The SAC losses, each a pure function of the parameters it differentiates.
+
+Equation and line references are to Spinning Up's SAC page and pseudocode, which the report follows.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+
+from sac_jax import distributions
+
+ActorApply = Callable[[object, jax.Array], tuple[jax.Array, jax.Array]]
+CriticApply = Callable[[object, jax.Array, jax.Array], jax.Array]
+
+
+def soft_q_target(
+    reward: jax.Array,
+    terminal: jax.Array,
+    next_q: jax.Array,
+    next_log_prob: jax.Array,
+    alpha: jax.Array,
+    discount: float,
+) -> jax.Array:
+    """Clipped double-Q soft target y = r + gamma (1 - d) (min_i Q'_i(s', a') - alpha log pi(a'|s')).
+
+    Spinning Up pseudocode line 12 (twin-Q form). `terminal` is 1 only for true terminations, so
+    time-limit truncations still bootstrap.
+    """
+    soft_value = jnp.min(next_q, axis=-1) - alpha * next_log_prob  # (batch,)
+    return jax.lax.stop_gradient(reward + discount * (1.0 - terminal) * soft_value)
+
+
+def critic_loss(
+    critic_params,
+    critic_apply: CriticApply,
+    obs: jax.Array,
+    action: jax.Array,
+    target: jax.Array,
+) -> tuple[jax.Array, jax.Array]:
+    """sum_i mean_B (Q_i(s, a) - y)^2, Spinning Up's loss_q (pseudocode line 13). Returns (loss, q)."""
+    q = critic_apply(critic_params, obs, action)  # (batch, n_critics)
+    loss = jnp.sum(jnp.mean((q - target[..., None]) ** 2, axis=0))
+    return loss, q
+
+
+def actor_loss(
+    actor_params,
+    actor_apply: ActorApply,
+    critic_params,
+    critic_apply: CriticApply,
+    obs: jax.Array,
+    alpha: jax.Array,
+    key: jax.Array,
+) -> tuple[jax.Array, jax.Array]:
+    """mean_B (alpha log pi(a~|s) - min_i Q_i(s, a~)), a~ reparameterised (pseudocode line 14).
+
+    Only the policy is differentiated: the critic parameters are held under stop_gradient.
+    Returns (loss, log_prob of a~).
+    """
+    loc, log_std = actor_apply(actor_params, obs)
+    action, log_prob = distributions.sample_and_log_prob(loc, log_std, key)
+    q = critic_apply(jax.lax.stop_gradient(critic_params), obs, action)
+    loss = jnp.mean(alpha * log_prob - jnp.min(q, axis=-1))
+    return loss, log_prob
+
+
+def alpha_loss(log_alpha: jax.Array, log_prob: jax.Array, target_entropy: float) -> jax.Array:
+    """mean_B -alpha (log pi(a~|s) + target_entropy), SAC paper (v2) eq. 18, alpha = exp(log_alpha)."""
+    return -jnp.mean(jnp.exp(log_alpha) * jax.lax.stop_gradient(log_prob + target_entropy))

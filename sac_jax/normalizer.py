@@ -1,0 +1,46 @@
+"""Running mean / standard deviation of observations, kept as a pytree inside the agent's state."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+STD_MIN = 1e-6
+STD_MAX = 1e6
+
+
+class RunningStats(NamedTuple):
+    count: jax.Array  # () float32: observations seen
+    mean: jax.Array  # (obs,)
+    m2: jax.Array  # (obs,) sum of squared deviations from the mean
+
+
+def init(obs_size: int) -> RunningStats:
+    zeros = jnp.zeros((obs_size,), jnp.float32)
+    return RunningStats(jnp.zeros((), jnp.float32), zeros, zeros)
+
+
+def update(stats: RunningStats, batch: jax.Array) -> RunningStats:
+    """Merges a batch (n, obs) into the statistics (Chan et al.'s parallel variance update)."""
+    batch = batch.reshape(-1, stats.mean.shape[-1])
+    n = jnp.asarray(batch.shape[0], jnp.float32)
+    batch_mean = jnp.mean(batch, axis=0)
+    batch_m2 = jnp.sum((batch - batch_mean) ** 2, axis=0)
+    total = stats.count + n
+    delta = batch_mean - stats.mean
+    mean = stats.mean + delta * (n / total)
+    m2 = stats.m2 + batch_m2 + delta**2 * (stats.count * n / total)
+    return RunningStats(total, mean, m2)
+
+
+def std(stats: RunningStats) -> jax.Array:
+    var = stats.m2 / jnp.maximum(stats.count, 1.0)
+    return jnp.clip(jnp.sqrt(var), STD_MIN, STD_MAX)
+
+
+def normalize(stats: RunningStats, obs: jax.Array) -> jax.Array:
+    """(obs - mean) / std; the identity until the first observation has been counted."""
+    normalized = (obs - stats.mean) / std(stats)
+    return jnp.where(stats.count > 0, normalized, obs)

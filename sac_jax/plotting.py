@@ -1,0 +1,43 @@
+"""Learning curves in the report's style: mean over seeds, min-max band, env steps on the x axis."""
+
+from __future__ import annotations
+
+import csv
+from collections import defaultdict
+
+import numpy as np
+
+
+def read_curve(progress_csv: str) -> tuple[np.ndarray, np.ndarray]:
+    """Returns env steps (T,) and per-seed mean eval returns (seeds, T) from a progress.csv."""
+    by_seed: dict[str, dict[int, float]] = defaultdict(dict)
+    with open(progress_csv, newline="") as f:
+        for row in csv.DictReader(f):
+            by_seed[row["seed"]][int(row["env_steps"])] = float(row["eval_return_mean"])
+    steps = sorted(set.intersection(*(set(v) for v in by_seed.values()))) if by_seed else []
+    returns = np.array([[curve[s] for s in steps] for curve in by_seed.values()])
+    return np.asarray(steps), returns.reshape(len(by_seed), len(steps))
+
+
+def plot_curves(runs: list[tuple[str, str]], out_path: str, title: str = "") -> None:
+    """Draws one mean curve with a min-max band per (label, progress.csv) pair."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for label, path in runs:
+        steps, returns = read_curve(path)
+        if returns.size == 0:
+            continue
+        ax.plot(steps, returns.mean(axis=0), label=label)
+        ax.fill_between(steps, returns.min(axis=0), returns.max(axis=0), alpha=0.25)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("average evaluation return")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out_path, dpi=120)
+    plt.close(fig)

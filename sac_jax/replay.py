@@ -1,0 +1,73 @@
+"""A fixed-capacity ring buffer that lives on the device as a pytree.
+
+Insertion writes the new rows at a wrapping index (O(rows inserted), never a copy of the whole buffer
+when the buffer is donated through `jit`), and sampling draws uniformly from the filled part only.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+
+class Transition(NamedTuple):
+    obs: jax.Array  # (..., obs)
+    action: jax.Array  # (..., act) in the policy's [-1, 1] space
+    reward: jax.Array  # (...,)
+    next_obs: jax.Array  # (..., obs) the true next observation, also at an episode's end
+    terminal: jax.Array  # (...,) 1.0 where the episode truly terminated (no bootstrap), 0.0 otherwise
+
+
+class ReplayState(NamedTuple):
+    data: Transition  # each leaf (capacity, ...)
+    insert_pos: jax.Array  # () int32: next row to write
+    size: jax.Array  # () int32: rows filled so far, at most capacity
+
+
+def transition_spec(obs_size: int, action_size: int) -> Transition:
+    """One transition's zero-filled example, from which the buffer's shapes are built."""
+    return Transition(
+        obs=jnp.zeros((obs_size,), jnp.float32),
+        action=jnp.zeros((action_size,), jnp.float32),
+        reward=jnp.zeros((), jnp.float32),
+        next_obs=jnp.zeros((obs_size,), jnp.float32),
+        terminal=jnp.zeros((), jnp.float32),
+    )
+
+
+def init(capacity: int, example: Transition) -> ReplayState:
+    data = jax.tree.map(lambda x: jnp.zeros((capacity, *x.shape), x.dtype), example)
+    return ReplayState(data, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32))
+
+
+def capacity(state: ReplayState) -> int:
+    return jax.tree.leaves(state.data)[0].shape[0]
+
+
+def nbytes(capacity: int, example: Transition) -> int:
+    """Device memory the buffer's arrays take, in bytes."""
+    return sum(capacity * x.size * x.dtype.itemsize for x in jax.tree.leaves(example))
+
+
+def insert(state: ReplayState, rows: Transition) -> ReplayState:
+    """Writes rows (n, ...) at the write index, wrapping around and overwriting the oldest rows."""
+    cap = capacity(state)
+    n = jax.tree.leaves(rows)[0].shape[0]
+    if n > cap:
+        raise ValueError(f"cannot insert {n} rows into a buffer of capacity {cap}")
+    index = (state.insert_pos + jnp.arange(n, dtype=jnp.int32)) % cap
+    data = jax.tree.map(lambda buf, x: buf.at[index].set(x.astype(buf.dtype)), state.data, rows)
+    return ReplayState(
+        data,
+        (state.insert_pos + n) % cap,
+        jnp.minimum(state.size + n, cap).astype(jnp.int32),
+    )
+
+
+def sample(state: ReplayState, key: jax.Array, shape: int | tuple[int, ...]) -> Transition:
+    """Uniform sample with replacement from the filled rows; leaves are (*shape, ...)."""
+    shape = (shape,) if isinstance(shape, int) else tuple(shape)
+    index = jax.random.randint(key, shape, 0, jnp.maximum(state.size, 1))
+    return jax.tree.map(lambda buf: buf[index], state.data)

@@ -1,0 +1,84 @@
+"""Checks a TrainConfig before anything is compiled; each problem is one line naming field and fix."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import envs
+from sac_jax.agent import OPTIMIZERS
+from sac_jax.config import TrainConfig
+from sac_jax.networks import ACTIVATIONS, INITS
+
+
+class ConfigError(ValueError):
+    """A user-facing configuration mistake; its message is one line."""
+
+
+def _positive_int(name: str, value: int) -> None:
+    if not isinstance(value, int) or value <= 0:
+        raise ConfigError(f"--{name} must be a positive integer, got {value!r}")
+
+
+def _finite_positive(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ConfigError(f"--{name} must be a finite number > 0, got {value!r}")
+
+
+def validate(config: TrainConfig) -> None:
+    """Raises ConfigError on the first invalid field."""
+    try:
+        envs.check_name(config.env)
+    except envs.UnknownEnvError as e:
+        raise ConfigError(f"--env: {e}") from None
+    for name in ("num_seeds", "total_steps", "num_envs", "updates_per_step", "buffer_size",
+                 "episode_length", "eval_every", "eval_episodes"):
+        _positive_int(name.replace("_", "-"), getattr(config, name))
+    for name in ("start_steps", "learning_starts"):
+        value = getattr(config, name)
+        if not isinstance(value, int) or value < 0:
+            raise ConfigError(f"--{name.replace('_', '-')} must be an integer >= 0, got {value!r}")
+    sac = config.sac
+    _positive_int("batch-size", sac.batch_size)
+    _positive_int("n-critics", sac.n_critics)
+    if not sac.hidden_sizes or any(not isinstance(w, int) or w <= 0 for w in sac.hidden_sizes):
+        raise ConfigError(f"--hidden-sizes must be one or more positive widths, got {sac.hidden_sizes!r}")
+    if sac.activation not in ACTIVATIONS:
+        raise ConfigError(f"--activation {sac.activation!r} is unknown; use one of {', '.join(ACTIVATIONS)}")
+    if sac.init not in INITS:
+        raise ConfigError(f"--init {sac.init!r} is unknown; use one of {', '.join(INITS)}")
+    if sac.optimizer not in OPTIMIZERS:
+        raise ConfigError(f"--optimizer {sac.optimizer!r} is unknown; use one of {', '.join(OPTIMIZERS)}")
+    if sac.log_std_mode not in ("clip", "tanh"):
+        raise ConfigError(f"--log-std-mode {sac.log_std_mode!r} is unknown; use clip or tanh")
+    for name in ("actor_lr", "critic_lr", "alpha_lr"):
+        _finite_positive(name.replace("_", "-"), getattr(sac, name))
+    if not (math.isfinite(sac.discount) and 0 < sac.discount <= 1):
+        raise ConfigError(f"--discount must be in (0, 1], got {sac.discount!r}")
+    if not (math.isfinite(sac.tau) and 0 < sac.tau <= 1):
+        raise ConfigError(f"--tau must be in (0, 1], got {sac.tau!r}")
+    if not math.isfinite(sac.alpha) or sac.alpha < 0 or (sac.autotune_alpha and sac.alpha == 0):
+        raise ConfigError(
+            f"--alpha must be finite and >= 0 (> 0 when tuned), got {sac.alpha!r}"
+        )
+    if sac.target_entropy is not None and not math.isfinite(sac.target_entropy):
+        raise ConfigError(f"--target-entropy must be finite, got {sac.target_entropy!r}")
+    if not math.isfinite(sac.reward_scale):
+        raise ConfigError(f"--reward-scale must be finite, got {sac.reward_scale!r}")
+    if sac.batch_size > config.buffer_size:
+        raise ConfigError(
+            f"--batch-size {sac.batch_size} exceeds --buffer-size {config.buffer_size}; "
+            "lower the batch or enlarge the buffer"
+        )
+    if config.num_envs > config.buffer_size:
+        raise ConfigError(f"--num-envs {config.num_envs} exceeds --buffer-size {config.buffer_size}")
+    if config.learning_starts > config.total_steps:
+        raise ConfigError(
+            f"--learning-starts {config.learning_starts} exceeds --total-steps {config.total_steps}; "
+            "lower the warm-up or train longer"
+        )
+    if config.output_dir is not None and os.path.exists(config.output_dir):
+        raise ConfigError(
+            f"--output-dir {config.output_dir} already exists; choose a new directory "
+            "(nothing was overwritten)"
+        )
