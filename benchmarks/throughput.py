@@ -1,0 +1,181 @@
+"""Throughput of the training loop and of the pure update, side by side with Brax's SAC.
+
+    python benchmarks/throughput.py                # Brax's published SAC setting applied to Ant
+    python benchmarks/throughput.py --quick        # tiny sizes, to check the script on a CPU
+
+Measures, in one process on one device:
+  * ours: env steps/s and updates/s of the compiled loop (chunks after the first, so compile time is
+    excluded; the compile and warm-up time is reported on its own);
+  * brax: the same figures for `brax.training.agents.sac` at the same setting (between its first and
+    last evaluation callbacks);
+  * update: updates/s of the pure update alone (batch 256, hidden 256x256, twin Q, tuned alpha),
+    scanned 1,000 times per call.
+Prints a table last and writes JSON to benchmarks/results/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import envs  # noqa: E402
+from sac_jax.agent import make_agent  # noqa: E402
+from sac_jax.config import SACConfig, TrainConfig  # noqa: E402
+from sac_jax.loop import make_trainer, seed_keys  # noqa: E402
+from sac_jax.replay import Transition  # noqa: E402
+
+# Brax's published SAC hopper setting (its training notebook), applied to Ant.
+BRAX_SETTING = dict(num_envs=128, batch_size=512, grad_updates_per_step=64, max_replay_size=1_048_576,
+                    min_replay_size=8192, reward_scaling=30.0, discounting=0.997, learning_rate=6e-4)
+
+
+def device_name() -> str:
+    device = jax.devices()[0]
+    return getattr(device, "device_kind", device.platform)
+
+
+def commit() -> str:
+    try:
+        return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True).strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def ours_config(env: str, setting: dict, num_seeds: int = 1) -> TrainConfig:
+    return TrainConfig(
+        env=env,
+        num_seeds=num_seeds,
+        num_envs=setting["num_envs"],
+        updates_per_step=setting["grad_updates_per_step"],
+        buffer_size=setting["max_replay_size"],
+        learning_starts=setting["min_replay_size"],
+        start_steps=setting["min_replay_size"],
+        eval_every=setting["num_envs"] * setting["chunk_steps"],
+        total_steps=10**9,
+        sac=SACConfig(batch_size=setting["batch_size"], discount=setting["discounting"],
+                      actor_lr=setting["learning_rate"], critic_lr=setting["learning_rate"],
+                      alpha_lr=setting["learning_rate"], reward_scale=setting["reward_scaling"],
+                      normalize_observations=True),
+    )
+
+
+def bench_ours(env_name: str, setting: dict, chunks: int, num_seeds: int = 1) -> dict:
+    config = ours_config(env_name, setting, num_seeds)
+    trainer = make_trainer(config, envs.make(env_name))
+    start = time.perf_counter()
+    carry = trainer.prefill(trainer.init(seed_keys(0, num_seeds)))
+    carry, _ = trainer.train_chunk(carry)  # compiles the chunk
+    jax.block_until_ready(carry)
+    warmup_s = time.perf_counter() - start
+    t0 = time.perf_counter()
+    for _ in range(chunks):
+        carry, metrics = trainer.train_chunk(carry)
+    jax.block_until_ready((carry, metrics))
+    elapsed = time.perf_counter() - t0
+    env_steps = chunks * trainer.schedule.chunk_steps * config.num_envs
+    return dict(
+        impl="ours", env=env_name, num_seeds=num_seeds, warmup_and_compile_s=round(warmup_s, 2),
+        env_steps=env_steps, train_s=round(elapsed, 3),
+        env_steps_per_s=round(env_steps / elapsed, 1),
+        updates_per_s=round(env_steps / config.num_envs * config.updates_per_step / elapsed, 1),
+    )
+
+
+def bench_update(batch_size: int = 256, hidden=(256, 256), updates: int = 1000, repeats: int = 5) -> dict:
+    obs_size, action_size = 27, 8  # Ant's sizes
+    agent = make_agent(SACConfig(hidden_sizes=hidden, batch_size=batch_size), obs_size, action_size)
+    key = jax.random.PRNGKey(0)
+    k = jax.random.split(key, 5)
+    batches = Transition(
+        obs=jax.random.normal(k[0], (updates, batch_size, obs_size)),
+        action=jax.random.uniform(k[1], (updates, batch_size, action_size), minval=-1, maxval=1),
+        reward=jax.random.normal(k[2], (updates, batch_size)),
+        next_obs=jax.random.normal(k[3], (updates, batch_size, obs_size)),
+        terminal=jnp.zeros((updates, batch_size)),
+    )
+
+    @jax.jit
+    def many(state, batches, key):
+        return jax.lax.scan(lambda s, xs: agent.update(s, *xs), state, (batches, jax.random.split(key, updates)))
+
+    state = agent.init(key)
+    state, _ = many(state, batches, key)
+    jax.block_until_ready(state)
+    times = []
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        state, metrics = many(state, batches, jax.random.PRNGKey(i))
+        jax.block_until_ready((state, metrics))
+        times.append(time.perf_counter() - t0)
+    best = sorted(times)[len(times) // 2]
+    return dict(impl="update", batch_size=batch_size, hidden=list(hidden), updates=updates,
+                median_s=round(best, 4), updates_per_s=round(updates / best, 1))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="brax-ant")
+    parser.add_argument("--quick", action="store_true", help="tiny sizes, for a CPU check")
+    parser.add_argument("--chunks", type=int, default=4, help="timed chunks of our loop")
+    parser.add_argument("--chunk-steps", type=int, default=200, help="batched env steps per chunk")
+    parser.add_argument("--brax-steps", type=int, default=400_000, help="env steps of the Brax run")
+    parser.add_argument("--skip-brax", action="store_true")
+    parser.add_argument("--seeds", type=int, nargs="*", default=[], help="also time these seed counts")
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    args = parser.parse_args()
+
+    setting = dict(BRAX_SETTING, chunk_steps=args.chunk_steps)
+    update_kwargs = {}
+    if args.quick:
+        setting.update(num_envs=8, batch_size=64, grad_updates_per_step=2, max_replay_size=20_000,
+                       min_replay_size=256, chunk_steps=10)
+        args.brax_steps, args.chunks = 4_000, 2
+        update_kwargs = dict(updates=20, repeats=2)
+    rows = [bench_ours(args.env, setting, args.chunks)]
+    print(json.dumps(rows[-1]), flush=True)
+    for num_seeds in args.seeds:
+        rows.append(bench_ours(args.env, setting, args.chunks, num_seeds))
+        print(json.dumps(rows[-1]), flush=True)
+    if not args.skip_brax:
+        from brax_baseline import run_brax_sac
+
+        brax_env = args.env.removeprefix("brax-")
+        brax_args = {k: v for k, v in setting.items() if k != "chunk_steps"}
+        result = run_brax_sac(brax_env, num_timesteps=args.brax_steps, num_evals=4, **brax_args)
+        rows.append(dict(impl="brax", env=brax_env, **result))
+        print(json.dumps(rows[-1]), flush=True)
+    rows.append(bench_update(**update_kwargs))
+    print(json.dumps(rows[-1]), flush=True)
+
+    meta = dict(device=device_name(), commit=commit(), jax=jax.__version__, python=platform.python_version(),
+                setting={k: v for k, v in setting.items()}, quick=args.quick)
+    os.makedirs(args.out, exist_ok=True)
+    tag = device_name().replace(" ", "_")
+    path = os.path.join(args.out, f"throughput-{tag}{'-quick' if args.quick else ''}.json")
+    with open(path, "w") as f:
+        json.dump(dict(meta=meta, rows=rows), f, indent=2)
+
+    print(f"\nthroughput on {meta['device']} (commit {meta['commit']}, jax {meta['jax']}); written to {path}")
+    print(f"{'impl':8} {'seeds':>5} {'env steps/s':>12} {'updates/s':>11} {'warm-up+compile s':>18}")
+    for row in rows:
+        print(f"{row['impl']:8} {row.get('num_seeds', 1):>5} {row.get('env_steps_per_s') or 0:>12,.0f} "
+              f"{row.get('updates_per_s') or 0:>11,.0f} {row.get('warmup_and_compile_s', row.get('first_eval_s', 0)) or 0:>18}")
+    brax = next((r for r in rows if r["impl"] == "brax"), None)
+    if brax and brax.get("env_steps_per_s"):
+        print(f"ours / brax env steps/s: {rows[0]['env_steps_per_s'] / brax['env_steps_per_s']:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
