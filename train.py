@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> None:
         TrainConfig,
         default=preset(known.env),
         args=argv,
-        config=(tyro.conf.OmitArgPrefixes, tyro.conf.FlagConversionOff),
+        config=(tyro.conf.OmitArgPrefixes,),
         description=__doc__,
     )
     try:

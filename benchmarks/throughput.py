@@ -16,7 +16,6 @@ Prints a table last and writes JSON to benchmarks/results/.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import platform
@@ -37,8 +36,16 @@ from sac_jax.loop import make_trainer, seed_keys  # noqa: E402
 from sac_jax.replay import Transition  # noqa: E402
 
 # Brax's published SAC hopper setting (its training notebook), applied to Ant.
-BRAX_SETTING = dict(num_envs=128, batch_size=512, grad_updates_per_step=64, max_replay_size=1_048_576,
-                    min_replay_size=8192, reward_scaling=30.0, discounting=0.997, learning_rate=6e-4)
+BRAX_SETTING = dict(
+    num_envs=128,
+    batch_size=512,
+    grad_updates_per_step=64,
+    max_replay_size=1_048_576,
+    min_replay_size=8192,
+    reward_scaling=30.0,
+    discounting=0.997,
+    learning_rate=6e-4,
+)
 
 
 def device_name() -> str:
@@ -64,10 +71,15 @@ def ours_config(env: str, setting: dict, num_seeds: int = 1) -> TrainConfig:
         start_steps=setting["min_replay_size"],
         eval_every=setting["num_envs"] * setting["chunk_steps"],
         total_steps=10**9,
-        sac=SACConfig(batch_size=setting["batch_size"], discount=setting["discounting"],
-                      actor_lr=setting["learning_rate"], critic_lr=setting["learning_rate"],
-                      alpha_lr=setting["learning_rate"], reward_scale=setting["reward_scaling"],
-                      normalize_observations=True),
+        sac=SACConfig(
+            batch_size=setting["batch_size"],
+            discount=setting["discounting"],
+            actor_lr=setting["learning_rate"],
+            critic_lr=setting["learning_rate"],
+            alpha_lr=setting["learning_rate"],
+            reward_scale=setting["reward_scaling"],
+            normalize_observations=True,
+        ),
     )
 
 
@@ -86,8 +98,12 @@ def bench_ours(env_name: str, setting: dict, chunks: int, num_seeds: int = 1) ->
     elapsed = time.perf_counter() - t0
     env_steps = chunks * trainer.schedule.chunk_steps * config.num_envs
     return dict(
-        impl="ours", env=env_name, num_seeds=num_seeds, warmup_and_compile_s=round(warmup_s, 2),
-        env_steps=env_steps, train_s=round(elapsed, 3),
+        impl="ours",
+        env=env_name,
+        num_seeds=num_seeds,
+        warmup_and_compile_s=round(warmup_s, 2),
+        env_steps=env_steps,
+        train_s=round(elapsed, 3),
         env_steps_per_s=round(env_steps / elapsed, 1),
         updates_per_s=round(env_steps / config.num_envs * config.updates_per_step / elapsed, 1),
     )
@@ -108,7 +124,9 @@ def bench_update(batch_size: int = 256, hidden=(256, 256), updates: int = 1000, 
 
     @jax.jit
     def many(state, batches, key):
-        return jax.lax.scan(lambda s, xs: agent.update(s, *xs), state, (batches, jax.random.split(key, updates)))
+        return jax.lax.scan(
+            lambda s, xs: agent.update(s, *xs), state, (batches, jax.random.split(key, updates))
+        )
 
     state = agent.init(key)
     state, _ = many(state, batches, key)
@@ -120,12 +138,20 @@ def bench_update(batch_size: int = 256, hidden=(256, 256), updates: int = 1000, 
         jax.block_until_ready((state, metrics))
         times.append(time.perf_counter() - t0)
     best = sorted(times)[len(times) // 2]
-    return dict(impl="update", batch_size=batch_size, hidden=list(hidden), updates=updates,
-                median_s=round(best, 4), updates_per_s=round(updates / best, 1))
+    return dict(
+        impl="update",
+        batch_size=batch_size,
+        hidden=list(hidden),
+        updates=updates,
+        median_s=round(best, 4),
+        updates_per_s=round(updates / best, 1),
+    )
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--env", default="brax-ant")
     parser.add_argument("--quick", action="store_true", help="tiny sizes, for a CPU check")
     parser.add_argument("--chunks", type=int, default=4, help="timed chunks of our loop")
@@ -139,8 +165,14 @@ def main() -> None:
     setting = dict(BRAX_SETTING, chunk_steps=args.chunk_steps)
     update_kwargs = {}
     if args.quick:
-        setting.update(num_envs=8, batch_size=64, grad_updates_per_step=2, max_replay_size=20_000,
-                       min_replay_size=256, chunk_steps=10)
+        setting.update(
+            num_envs=8,
+            batch_size=64,
+            grad_updates_per_step=2,
+            max_replay_size=20_000,
+            min_replay_size=256,
+            chunk_steps=10,
+        )
         args.brax_steps, args.chunks = 4_000, 2
         update_kwargs = dict(updates=20, repeats=2)
     rows = [bench_ours(args.env, setting, args.chunks)]
@@ -159,8 +191,14 @@ def main() -> None:
     rows.append(bench_update(**update_kwargs))
     print(json.dumps(rows[-1]), flush=True)
 
-    meta = dict(device=device_name(), commit=commit(), jax=jax.__version__, python=platform.python_version(),
-                setting={k: v for k, v in setting.items()}, quick=args.quick)
+    meta = dict(
+        device=device_name(),
+        commit=commit(),
+        jax=jax.__version__,
+        python=platform.python_version(),
+        setting={k: v for k, v in setting.items()},
+        quick=args.quick,
+    )
     os.makedirs(args.out, exist_ok=True)
     tag = device_name().replace(" ", "_")
     path = os.path.join(args.out, f"throughput-{tag}{'-quick' if args.quick else ''}.json")
@@ -170,8 +208,11 @@ def main() -> None:
     print(f"\nthroughput on {meta['device']} (commit {meta['commit']}, jax {meta['jax']}); written to {path}")
     print(f"{'impl':8} {'seeds':>5} {'env steps/s':>12} {'updates/s':>11} {'warm-up+compile s':>18}")
     for row in rows:
-        print(f"{row['impl']:8} {row.get('num_seeds', 1):>5} {row.get('env_steps_per_s') or 0:>12,.0f} "
-              f"{row.get('updates_per_s') or 0:>11,.0f} {row.get('warmup_and_compile_s', row.get('first_eval_s', 0)) or 0:>18}")
+        warmup = row.get("warmup_and_compile_s", row.get("first_eval_s")) or 0
+        print(
+            f"{row['impl']:8} {row.get('num_seeds', 1):>5} {row.get('env_steps_per_s') or 0:>12,.0f} "
+            f"{row.get('updates_per_s') or 0:>11,.0f} {warmup:>18.1f}"
+        )
     brax = next((r for r in rows if r["impl"] == "brax"), None)
     if brax and brax.get("env_steps_per_s"):
         print(f"ours / brax env steps/s: {rows[0]['env_steps_per_s'] / brax['env_steps_per_s']:.2f}x")

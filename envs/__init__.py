@@ -6,9 +6,16 @@ adds the time limit, action rescaling and automatic resets from `envs.wrappers`.
 
 from __future__ import annotations
 
+import contextlib
+import io
 from collections.abc import Callable
 
-from brax.envs.base import Env
+# mujoco.mjx prints a notice to stdout when its optional Warp backend is missing; MJX's JAX backend,
+# the one used here, does not need it.
+with contextlib.redirect_stdout(io.StringIO()):
+    import mujoco.mjx  # noqa: F401
+
+from brax.envs.base import Env  # noqa: E402
 
 _BRAX_MJX = (
     "ant",

@@ -52,9 +52,7 @@ def default_target_entropy(action_size: int) -> float:
 
 
 def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
-    actor = Actor(
-        action_size, config.hidden_sizes, config.activation, config.init, config.log_std_mode
-    )
+    actor = Actor(action_size, config.hidden_sizes, config.activation, config.init, config.log_std_mode)
     critic = Critic(
         config.n_critics,
         config.hidden_sizes,
@@ -67,9 +65,7 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
     critic_opt = make_opt(config.critic_lr)
     alpha_opt = make_opt(config.alpha_lr)
     target_entropy = (
-        default_target_entropy(action_size)
-        if config.target_entropy is None
-        else float(config.target_entropy)
+        default_target_entropy(action_size) if config.target_entropy is None else float(config.target_entropy)
     )
 
     def normalize(state: SACState, obs: jax.Array) -> jax.Array:
@@ -117,9 +113,7 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
 
         # 1. Critic.
         next_loc, next_log_std = actor.apply(state.actor_params, next_obs)
-        next_action, next_log_prob = distributions.sample_and_log_prob(
-            next_loc, next_log_std, key_next
-        )
+        next_action, next_log_prob = distributions.sample_and_log_prob(next_loc, next_log_std, key_next)
         next_q = critic.apply(state.target_critic_params, next_obs, next_action)
         target = losses.soft_q_target(
             config.reward_scale * batch.reward,
@@ -159,9 +153,7 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
             log_alpha = optax.apply_updates(state.log_alpha, alpha_update)
             metrics["alpha_loss"] = alpha_loss
 
-        target_critic_params = optax.incremental_update(
-            critic_params, state.target_critic_params, config.tau
-        )
+        target_critic_params = optax.incremental_update(critic_params, state.target_critic_params, config.tau)
         new_state = SACState(
             actor_params=actor_params,
             critic_params=critic_params,

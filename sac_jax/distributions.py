@@ -40,9 +40,7 @@ def _tanh_log_det_jacobian(u: jax.Array) -> jax.Array:
     return 2.0 * (math.log(2.0) - u - jax.nn.softplus(-2.0 * u))
 
 
-def sample_and_log_prob(
-    loc: jax.Array, log_std: jax.Array, key: jax.Array
-) -> tuple[jax.Array, jax.Array]:
+def sample_and_log_prob(loc: jax.Array, log_std: jax.Array, key: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Reparameterised sample a = tanh(loc + std * eps) and its log-density under the squashed law.
 
     Gradients flow from the action and the log-prob back to loc and log_std (report section 3.7).

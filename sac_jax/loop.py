@@ -133,9 +133,7 @@ def make_trainer(config: TrainConfig, env: Env) -> Trainer:
             batch, update_key = xs
             return agent.update(sac_state, batch, update_key)
 
-        sac_state, metrics = jax.lax.scan(
-            update_step, carry.sac, (batches, jax.random.split(key_update, k))
-        )
+        sac_state, metrics = jax.lax.scan(update_step, carry.sac, (batches, jax.random.split(key_update, k)))
         return carry._replace(sac=sac_state, key=key), jax.tree.map(jnp.mean, metrics)
 
     def train_chunk_one(carry: Carry) -> tuple[Carry, dict]:

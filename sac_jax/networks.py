@@ -129,4 +129,3 @@ class Critic(nn.Module):
             axis_size=self.n_critics,
         )
         return ensemble(self.hidden_sizes, self.activation, self.init_scheme, self.layer_norm)(obs, action)
-

@@ -12,8 +12,14 @@ import dataclasses
 
 from sac_jax.config import SACConfig, TrainConfig
 
-_LOCOMOTION = dict(num_envs=32, updates_per_step=16, total_steps=1_000_000, start_steps=10_000,
-                   learning_starts=10_000, eval_every=20_000)
+_LOCOMOTION = dict(
+    num_envs=32,
+    updates_per_step=16,
+    total_steps=1_000_000,
+    start_steps=10_000,
+    learning_starts=10_000,
+    eval_every=20_000,
+)
 
 _PRESETS: dict[str, dict] = {
     "ant": _LOCOMOTION,
@@ -21,16 +27,35 @@ _PRESETS: dict[str, dict] = {
     "hopper": _LOCOMOTION,
     "walker2d": _LOCOMOTION,
     "humanoid": {**_LOCOMOTION, "total_steps": 2_000_000},
-    "inverted_pendulum": dict(num_envs=8, updates_per_step=8, total_steps=50_000, start_steps=2_000,
-                              learning_starts=1_000, eval_every=5_000),
-    "inverted_double_pendulum": dict(num_envs=8, updates_per_step=8, total_steps=100_000,
-                                     start_steps=5_000, learning_starts=1_000, eval_every=10_000),
+    "inverted_pendulum": dict(
+        num_envs=8,
+        updates_per_step=8,
+        total_steps=50_000,
+        start_steps=2_000,
+        learning_starts=1_000,
+        eval_every=5_000,
+    ),
+    "inverted_double_pendulum": dict(
+        num_envs=8,
+        updates_per_step=8,
+        total_steps=100_000,
+        start_steps=5_000,
+        learning_starts=1_000,
+        eval_every=10_000,
+    ),
     # Gymnasium's Pendulum-v1: 200-step episodes, solved (about -150) within about 10k steps.
-    "pendulum": dict(num_envs=4, updates_per_step=4, total_steps=20_000, start_steps=2_000,
-                     learning_starts=1_000, eval_every=2_000, episode_length=200, eval_episodes=5,
-                     buffer_size=100_000,
-                     sac=dict(hidden_sizes=(64, 64), batch_size=128, actor_lr=1e-3, critic_lr=1e-3,
-                              alpha_lr=1e-3)),
+    "pendulum": dict(
+        num_envs=4,
+        updates_per_step=4,
+        total_steps=20_000,
+        start_steps=2_000,
+        learning_starts=1_000,
+        eval_every=2_000,
+        episode_length=200,
+        eval_episodes=5,
+        buffer_size=100_000,
+        sac=dict(hidden_sizes=(64, 64), batch_size=128, actor_lr=1e-3, critic_lr=1e-3, alpha_lr=1e-3),
+    ),
 }
 for _name in list(_PRESETS):
     _PRESETS.setdefault(f"brax-{_name}", _PRESETS[_name])

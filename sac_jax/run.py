@@ -46,7 +46,9 @@ def _prepare_run_dir(path: str) -> None:
     except FileExistsError:
         raise ConfigError(f"--output-dir {path} already exists; choose a new directory") from None
     except OSError as e:
-        raise ConfigError(f"--output-dir {path} cannot be created ({e.strerror}); choose a writable path") from None
+        raise ConfigError(
+            f"--output-dir {path} cannot be created ({e.strerror}); choose a writable path"
+        ) from None
 
 
 def run(config: TrainConfig, console: Console | None = None) -> RunResult:
@@ -82,15 +84,23 @@ def run(config: TrainConfig, console: Console | None = None) -> RunResult:
         keys = jax.random.split(jax.random.fold_in(eval_key, chunk), config.num_seeds)
         result = jax.device_get(trainer.evaluate(carry, keys))
         env_steps = schedule.env_steps_after(chunk, config.num_envs)
-        logger.log(env_steps, time.perf_counter() - start, result.episode_return,
-                   result.episode_length, metrics, steps_per_sec)
+        logger.log(
+            env_steps,
+            time.perf_counter() - start,
+            result.episode_return,
+            result.episode_length,
+            metrics,
+            steps_per_sec,
+        )
         history_steps.append(env_steps)
         history_returns.append(result.episode_return.mean(axis=1))
         return float(result.episode_return.mean())
 
     last_return = evaluate(0, {}, 0.0)
-    console.print(f"warm-up of {schedule.env_steps_after(0, config.num_envs):,} steps and compile: "
-                  f"{time.perf_counter() - start:.1f} s; return {last_return:.1f}")
+    console.print(
+        f"warm-up of {schedule.env_steps_after(0, config.num_envs):,} steps and compile: "
+        f"{time.perf_counter() - start:.1f} s; return {last_return:.1f}"
+    )
     total = schedule.env_steps_after(schedule.num_chunks, config.num_envs)
     progress = Progress(
         TextColumn("[bold]{task.description}"),
@@ -104,8 +114,9 @@ def run(config: TrainConfig, console: Console | None = None) -> RunResult:
         console=console,
     )
     with progress:
-        task = progress.add_task(config.env, total=total, completed=history_steps[-1], rate=0.0,
-                                 last=last_return)
+        task = progress.add_task(
+            config.env, total=total, completed=history_steps[-1], rate=0.0, last=last_return
+        )
         for chunk in range(1, schedule.num_chunks + 1):
             t0 = time.perf_counter()
             carry, metrics = trainer.train_chunk(carry)
@@ -119,8 +130,11 @@ def run(config: TrainConfig, console: Console | None = None) -> RunResult:
                 f"alpha {float(np.mean(metrics['alpha'])):.3g}  {rate:,.0f} steps/s"
             )
     logger.close()
-    plot_curves([(config.env, os.path.join(run_dir, "progress.csv"))],
-                os.path.join(run_dir, "curve.png"), title=config.env)
+    plot_curves(
+        [(config.env, os.path.join(run_dir, "progress.csv"))],
+        os.path.join(run_dir, "curve.png"),
+        title=config.env,
+    )
     checkpoint.save_final(os.path.join(run_dir, "final"), carry.sac)
     console.print(f"done in {time.perf_counter() - start:.1f} s; results in {run_dir}")
     return RunResult(run_dir, history_steps, np.stack(history_returns), carry)

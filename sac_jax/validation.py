@@ -31,8 +31,16 @@ def validate(config: TrainConfig) -> None:
         envs.check_name(config.env)
     except envs.UnknownEnvError as e:
         raise ConfigError(f"--env: {e}") from None
-    for name in ("num_seeds", "total_steps", "num_envs", "updates_per_step", "buffer_size",
-                 "episode_length", "eval_every", "eval_episodes"):
+    for name in (
+        "num_seeds",
+        "total_steps",
+        "num_envs",
+        "updates_per_step",
+        "buffer_size",
+        "episode_length",
+        "eval_every",
+        "eval_episodes",
+    ):
         _positive_int(name.replace("_", "-"), getattr(config, name))
     for name in ("start_steps", "learning_starts"):
         value = getattr(config, name)
@@ -58,9 +66,7 @@ def validate(config: TrainConfig) -> None:
     if not (math.isfinite(sac.tau) and 0 < sac.tau <= 1):
         raise ConfigError(f"--tau must be in (0, 1], got {sac.tau!r}")
     if not math.isfinite(sac.alpha) or sac.alpha < 0 or (sac.autotune_alpha and sac.alpha == 0):
-        raise ConfigError(
-            f"--alpha must be finite and >= 0 (> 0 when tuned), got {sac.alpha!r}"
-        )
+        raise ConfigError(f"--alpha must be finite and >= 0 (> 0 when tuned), got {sac.alpha!r}")
     if sac.target_entropy is not None and not math.isfinite(sac.target_entropy):
         raise ConfigError(f"--target-entropy must be finite, got {sac.target_entropy!r}")
     if not math.isfinite(sac.reward_scale):

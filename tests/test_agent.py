@@ -41,8 +41,15 @@ def test_update_preserves_structure_shapes_and_dtypes(agent, key):
     assert jax.tree.structure(new_state) == jax.tree.structure(state)
     for old, new in zip(jax.tree.leaves(state), jax.tree.leaves(new_state), strict=True):
         assert old.shape == new.shape and old.dtype == new.dtype
-    assert set(metrics) == {"critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "q_mean",
-                            "target_q_mean"}
+    assert set(metrics) == {
+        "critic_loss",
+        "actor_loss",
+        "alpha_loss",
+        "alpha",
+        "entropy",
+        "q_mean",
+        "target_q_mean",
+    }
     assert all(m.shape == () and np.isfinite(m) for m in metrics.values())
     assert int(new_state.step) == 1
 
@@ -59,8 +66,9 @@ def test_jit_and_eager_agree(agent, key):
     state, batch = agent.init(key), make_batch(key)
     eager_state, eager_metrics = agent.update(state, batch, key)
     jit_state, jit_metrics = jax.jit(agent.update)(state, batch, key)
-    for a, b in zip(jax.tree.leaves((eager_state, eager_metrics)), jax.tree.leaves((jit_state, jit_metrics)),
-                    strict=True):
+    for a, b in zip(
+        jax.tree.leaves((eager_state, eager_metrics)), jax.tree.leaves((jit_state, jit_metrics)), strict=True
+    ):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
 
 
@@ -90,10 +98,14 @@ def test_vmap_over_seeds_equals_separate_calls(agent):
     batches = jax.vmap(make_batch)(keys)
     vmapped_state, vmapped_metrics = jax.jit(jax.vmap(agent.update))(states, batches, keys)
     for i in range(2):
-        single_state, single_metrics = jax.jit(agent.update)(agent.init(keys[i]), make_batch(keys[i]), keys[i])
-        for a, b in zip(jax.tree.leaves((single_state, single_metrics)),
-                        jax.tree.leaves(jax.tree.map(lambda x, i=i: x[i], (vmapped_state, vmapped_metrics))),
-                        strict=True):
+        single_state, single_metrics = jax.jit(agent.update)(
+            agent.init(keys[i]), make_batch(keys[i]), keys[i]
+        )
+        for a, b in zip(
+            jax.tree.leaves((single_state, single_metrics)),
+            jax.tree.leaves(jax.tree.map(lambda x, i=i: x[i], (vmapped_state, vmapped_metrics))),
+            strict=True,
+        ):
             np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
 
 
@@ -124,15 +136,24 @@ def test_order_of_updates_and_what_each_loss_sees(key):
     next_action, next_log_prob = distributions.sample_and_log_prob(loc, log_std, key_next)
     next_q = agent.critic.apply(state.target_critic_params, batch.next_obs, next_action)
     target = losses.soft_q_target(batch.reward, batch.terminal, next_q, next_log_prob, alpha, config.discount)
-    critic_grads = jax.grad(lambda p: losses.critic_loss(p, agent.critic.apply, batch.obs, batch.action, target)[0])(
-        state.critic_params)
+    critic_grads = jax.grad(
+        lambda p: losses.critic_loss(p, agent.critic.apply, batch.obs, batch.action, target)[0]
+    )(state.critic_params)
     updates, _ = opt.update(critic_grads, state.critic_opt_state, state.critic_params)
     critic_params = optax.apply_updates(state.critic_params, updates)
     # 2. actor, against the *updated* critics.
-    actor_loss_new_critic, log_prob = losses.actor_loss(state.actor_params, agent.actor.apply, critic_params,
-                                                        agent.critic.apply, batch.obs, alpha, key_actor)
-    actor_loss_old_critic, _ = losses.actor_loss(state.actor_params, agent.actor.apply, state.critic_params,
-                                                 agent.critic.apply, batch.obs, alpha, key_actor)
+    actor_loss_new_critic, log_prob = losses.actor_loss(
+        state.actor_params, agent.actor.apply, critic_params, agent.critic.apply, batch.obs, alpha, key_actor
+    )
+    actor_loss_old_critic, _ = losses.actor_loss(
+        state.actor_params,
+        agent.actor.apply,
+        state.critic_params,
+        agent.critic.apply,
+        batch.obs,
+        alpha,
+        key_actor,
+    )
     # 3. alpha, from the log-probs of step 2.
     alpha_loss = losses.alpha_loss(state.log_alpha, log_prob, -float(ACT))
 
@@ -144,9 +165,12 @@ def test_order_of_updates_and_what_each_loss_sees(key):
     np.testing.assert_allclose(metrics["alpha_loss"], alpha_loss, **rtol)
     np.testing.assert_allclose(metrics["target_q_mean"], jnp.mean(target), **rtol)
     # 4. Polyak: target <- (1 - tau) target + tau * updated critic.
-    for new_t, old_t, c in zip(jax.tree.leaves(new_state.target_critic_params),
-                               jax.tree.leaves(state.target_critic_params), jax.tree.leaves(critic_params),
-                               strict=True):
+    for new_t, old_t, c in zip(
+        jax.tree.leaves(new_state.target_critic_params),
+        jax.tree.leaves(state.target_critic_params),
+        jax.tree.leaves(critic_params),
+        strict=True,
+    ):
         np.testing.assert_allclose(new_t, 0.9 * old_t + 0.1 * c, **rtol)
 
 

@@ -39,7 +39,9 @@ def test_log_prob_is_a_density_on_minus_one_one():
     # And the JAX formula agrees with the reference at interior points (via pre-tanh values).
     u = jnp.linspace(-3, 3, 13)[:, None]
     ours = distributions.log_prob(jnp.full_like(u, loc), jnp.full_like(u, log_std), u)
-    ref = _reference_log_prob(np.full(u.shape, loc), np.full(u.shape, log_std), np.tanh(np.asarray(u, np.float64)))
+    ref = _reference_log_prob(
+        np.full(u.shape, loc), np.full(u.shape, log_std), np.tanh(np.asarray(u, np.float64))
+    )
     np.testing.assert_allclose(ours, ref, rtol=1e-5, atol=1e-4)
 
 

@@ -36,7 +36,9 @@ def test_critic_loss_by_hand():
     assert float(loss) == pytest.approx(7.125)
     np.testing.assert_allclose(q, [[1.5, 4.0], [1.0, 3.0]])
     # d loss / d b_1 = mean(2 (Q_1 - y)) = (2 * -0.5 + 2 * 1) / 2 = 0.5; d / d b_2 = (4 + 6) / 2 = 5
-    grads = jax.grad(lambda p: losses.critic_loss(p, linear_twin_critic, obs, action, jnp.array([2.0, 0.0]))[0])(params)
+    grads = jax.grad(
+        lambda p: losses.critic_loss(p, linear_twin_critic, obs, action, jnp.array([2.0, 0.0]))[0]
+    )(params)
     np.testing.assert_allclose(grads["b"], [0.5, 5.0], rtol=1e-6)
 
 
@@ -71,8 +73,15 @@ def test_actor_loss_does_not_differentiate_the_critic():
     critic_params = {"w": jnp.array([1.0, 2.0]), "b": jnp.array([0.0, 1.0])}
     actor_apply = lambda p, o: (jnp.full((o.shape[0], 1), p["m"]), jnp.full((o.shape[0], 1), -1.0))
     g = jax.grad(
-        lambda c: losses.actor_loss({"m": jnp.asarray(0.1)}, actor_apply, c, linear_twin_critic, obs,
-                                    jnp.asarray(0.2), jax.random.PRNGKey(0))[0]
+        lambda c: losses.actor_loss(
+            {"m": jnp.asarray(0.1)},
+            actor_apply,
+            c,
+            linear_twin_critic,
+            obs,
+            jnp.asarray(0.2),
+            jax.random.PRNGKey(0),
+        )[0]
     )(critic_params)
     np.testing.assert_array_equal(g["w"], 0.0)
     np.testing.assert_array_equal(g["b"], 0.0)

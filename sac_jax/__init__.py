@@ -1,0 +1,11 @@
+"""sac-jax: Soft Actor-Critic in JAX with batched Brax/MJX environments and a compiled loop.
+
+The pure update is the core: `make_update(config, obs_size, action_size)` returns
+`update(state, batch, key) -> (state, metrics)`; `make_agent` also gives `init` and the policies.
+"""
+
+from sac_jax.agent import Agent, SACState, make_agent, make_update
+from sac_jax.config import SACConfig, TrainConfig
+from sac_jax.replay import Transition
+
+__all__ = ["Agent", "SACConfig", "SACState", "TrainConfig", "Transition", "make_agent", "make_update"]

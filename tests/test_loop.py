@@ -1,0 +1,85 @@
+"""The compiled loop: what it stores, how it bootstraps, and that seeds vmap exactly."""
+
+import dataclasses
+
+import jax
+import numpy as np
+
+import envs
+from sac_jax.config import SACConfig, TrainConfig
+from sac_jax.loop import make_schedule, make_trainer, seed_keys
+
+SMALL = TrainConfig(
+    env="pendulum",
+    num_envs=2,
+    total_steps=600,
+    start_steps=400,
+    learning_starts=400,
+    updates_per_step=1,
+    eval_every=100,
+    episode_length=50,
+    buffer_size=1000,
+    eval_episodes=2,
+    sac=SACConfig(hidden_sizes=(8,), batch_size=16),
+)
+
+
+def test_schedule_counts_env_steps():
+    schedule = make_schedule(SMALL)
+    assert schedule.prefill_steps == 200 and schedule.chunk_steps == 50 and schedule.num_chunks == 2
+    assert schedule.env_steps_after(2, SMALL.num_envs) == 600
+
+
+def test_buffer_bootstraps_through_time_outs_only():
+    trainer = make_trainer(SMALL, envs.make("pendulum"))
+    carry = trainer.prefill(trainer.init(seed_keys(0, 1)))
+    data = jax.tree.map(lambda x: np.asarray(x[0, :400]), carry.buffer.data)
+    assert int(carry.buffer.size[0]) == 400 and int(carry.env_steps[0]) == 400
+    # Rows are written step by step, 2 envs per step: row 2 t + e holds env e's step t.
+    obs, next_obs = data.obs.reshape(200, 2, 3), data.next_obs.reshape(200, 2, 3)
+    terminal = data.terminal.reshape(200, 2)
+    np.testing.assert_array_equal(terminal, 0.0)  # pendulum only ever times out
+    ends = np.arange(49, 200, 50)  # the last step of each 50-step episode
+    inside = np.setdiff1d(np.arange(199), ends)
+    np.testing.assert_array_equal(next_obs[inside], obs[inside + 1])
+    # At a time-out next_obs is the episode's true last observation, not the next episode's first.
+    assert not np.allclose(next_obs[ends[:-1]], obs[ends[:-1] + 1])
+    np.testing.assert_allclose(np.linalg.norm(next_obs[ends, :, :2], axis=-1), 1.0, rtol=1e-5)
+
+
+def test_true_terminations_are_stored_as_terminal():
+    config = dataclasses.replace(SMALL, env="probe-two-step", learning_starts=20, total_steps=40)
+    trainer = make_trainer(config, envs.make("probe-two-step"))
+    carry = trainer.prefill(trainer.init(seed_keys(0, 1)))
+    terminal = np.asarray(carry.buffer.data.terminal[0, :20]).reshape(10, 2)
+    np.testing.assert_array_equal(terminal[:, 0], [0, 1] * 5)
+
+
+def test_seeds_vmapped_equal_separate_runs():
+    two = dataclasses.replace(SMALL, num_seeds=2, seed=3)
+    results = {}
+    for name, config, keys in [
+        ("both", two, seed_keys(3, 2)),
+        ("first", SMALL, seed_keys(3, 1)),
+        ("second", SMALL, seed_keys(4, 1)),
+    ]:
+        trainer = make_trainer(config, envs.make("pendulum"))
+        carry = trainer.prefill(trainer.init(keys))
+        carry, metrics = trainer.train_chunk(carry)
+        results[name] = (carry.sac.actor_params, metrics["critic_loss"])
+    for i, name in enumerate(["first", "second"]):
+        for a, b in zip(jax.tree.leaves(results[name]), jax.tree.leaves(results["both"]), strict=True):
+            np.testing.assert_allclose(a[0], b[i], rtol=1e-4, atol=1e-6)
+    # And the two agents really differ.
+    a0 = jax.tree.leaves(results["both"][0])[0]
+    assert not np.allclose(a0[0], a0[1])
+
+
+def test_evaluation_reports_one_return_per_episode_and_seed():
+    config = dataclasses.replace(SMALL, num_seeds=2, eval_episodes=3)
+    trainer = make_trainer(config, envs.make("pendulum"))
+    carry = trainer.init(seed_keys(0, 2))
+    result = trainer.evaluate(carry, jax.random.split(jax.random.PRNGKey(0), 2))
+    assert result.episode_return.shape == (2, 3)
+    np.testing.assert_array_equal(result.episode_length, 50)
+    assert np.all(result.episode_return < 0)

@@ -1,0 +1,97 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from envs import wrappers
+
+
+def rollout(env, key, actions):
+    state = env.reset(key)
+    step = jax.jit(env.step)
+    states = []
+    for a in actions:
+        state = step(state, a)
+        states.append(state)
+    return states
+
+
+def test_time_limit_truncates_and_keeps_terminations_apart():
+    env = wrappers.AutoReset(wrappers.TimeLimit(envs.make("pendulum"), 5))
+    states = rollout(env, jax.random.PRNGKey(0), [jnp.zeros(1)] * 12)
+    done = [float(s.done) for s in states]
+    trunc = [float(s.info["truncation"]) for s in states]
+    assert done == [0, 0, 0, 0, 1] * 2 + [0, 0]
+    assert trunc == done  # pendulum never terminates: every end is a time-out
+    # A true termination is not a truncation.
+    probe = wrappers.AutoReset(wrappers.TimeLimit(envs.make("probe-two-step"), 100))
+    states = rollout(probe, jax.random.PRNGKey(0), [jnp.zeros(1)] * 4)
+    assert [float(s.done) for s in states] == [0, 1, 0, 1]
+    assert [float(s.info["truncation"]) for s in states] == [0, 0, 0, 0]
+
+
+def test_auto_reset_keeps_the_terminal_observation_and_draws_fresh_noise():
+    env = wrappers.AutoReset(wrappers.TimeLimit(envs.make("pendulum"), 3))
+    state = env.reset(jax.random.PRNGKey(0))
+    step = jax.jit(env.step)
+    first_obs = []
+    for _ in range(3):
+        first_obs.append(np.asarray(state.obs))
+        for t in range(3):
+            prev = state
+            state = step(state, jnp.ones(1))
+            if t < 2:
+                np.testing.assert_array_equal(state.info["terminal_obs"], state.obs)
+        # The episode's last observation follows from the physics; obs is the next episode's start.
+        expected_last = jax.jit(envs.make("pendulum").step)(prev.replace(info={}), jnp.ones(1)).obs
+        np.testing.assert_allclose(state.info["terminal_obs"], expected_last, rtol=1e-6)
+        assert not np.allclose(state.info["terminal_obs"], state.obs)
+        assert int(state.info["steps"]) == 0
+    # Every episode starts from its own random state.
+    assert len({tuple(np.round(o, 6)) for o in first_obs}) == 3
+
+
+def test_action_rescale_maps_unit_box_to_control_range():
+    class Recorder(envs.pendulum.Pendulum):
+        def step(self, state, action):
+            return state.replace(reward=action[0])
+
+    env = wrappers.ActionRescale(Recorder())
+    state = env.reset(jax.random.PRNGKey(0))
+    for unit, torque in [(-1.0, -2.0), (0.0, 0.0), (0.5, 1.0), (1.0, 2.0)]:
+        assert float(env.step(state, jnp.array([unit])).reward) == pytest.approx(torque)
+
+
+def test_time_feature_appends_the_remaining_fraction():
+    env = wrappers.TimeFeature(wrappers.TimeLimit(envs.make("pendulum"), 4), 4)
+    assert env.observation_size == 4
+    state = env.reset(jax.random.PRNGKey(0))
+    fractions = [float(state.obs[-1])]
+    for _ in range(3):
+        state = env.step(state, jnp.zeros(1))
+        fractions.append(float(state.obs[-1]))
+    assert fractions == [1.0, 0.75, 0.5, 0.25]
+
+
+def test_registry_lists_known_names_on_a_typo():
+    with pytest.raises(envs.UnknownEnvError) as err:
+        envs.make("antt")
+    message = str(err.value)
+    assert "antt" in message and "ant" in message and "halfcheetah" in message and "\n" not in message
+    for name in ("ant", "halfcheetah", "hopper", "walker2d", "humanoid", "inverted_pendulum"):
+        assert name in envs.names()
+
+
+def test_brax_mjx_environment_steps_with_the_wrappers():
+    env = envs.make("inverted_pendulum")
+    assert env.backend == "mjx"
+    low, high = wrappers.action_bounds(env)
+    np.testing.assert_array_equal(low, [-3.0]) and np.testing.assert_array_equal(high, [3.0])
+    wrapped = wrappers.AutoReset(wrappers.TimeLimit(wrappers.ActionRescale(env), 10))
+    state = jax.jit(jax.vmap(wrapped.reset))(jax.random.split(jax.random.PRNGKey(0), 2))
+    step = jax.jit(jax.vmap(wrapped.step))
+    for _ in range(3):
+        state = step(state, jnp.ones((2, 1)))
+    assert state.obs.shape == (2, env.observation_size)
+    assert np.all(np.isfinite(state.obs)) and state.info["terminal_obs"].shape == state.obs.shape
