@@ -186,7 +186,7 @@ def main() -> None:
         brax_env = args.env.removeprefix("brax-")
         brax_args = {k: v for k, v in setting.items() if k != "chunk_steps"}
         result = run_brax_sac(brax_env, num_timesteps=args.brax_steps, num_evals=4, **brax_args)
-        rows.append(dict(impl="brax", env=brax_env, **result))
+        rows.append(dict(impl="brax", **result))
         print(json.dumps(rows[-1]), flush=True)
     rows.append(bench_update(**update_kwargs))
     print(json.dumps(rows[-1]), flush=True)
