@@ -41,6 +41,27 @@ def _brax(name: str) -> Callable[..., Env]:
     return factory
 
 
+def _task(module: str, cls_name: str) -> Callable[..., Env]:
+    def factory(**kwargs) -> Env:
+        import importlib
+
+        return getattr(importlib.import_module(f"envs.{module}"), cls_name)(**kwargs)
+
+    return factory
+
+
+# The project's Gymnasium-v5-faithful tasks on MJX.
+_GYM_TASKS = {
+    "ant": ("locomotion", "Ant"),
+    "halfcheetah": ("locomotion", "HalfCheetah"),
+    "hopper": ("locomotion", "Hopper"),
+    "walker2d": ("locomotion", "Walker2d"),
+    "humanoid": ("locomotion", "Humanoid"),
+    "inverted_pendulum": ("pendulums", "InvertedPendulum"),
+    "inverted_double_pendulum": ("pendulums", "InvertedDoublePendulum"),
+}
+
+
 def _pendulum(**kwargs) -> Env:
     from envs.pendulum import Pendulum
 
@@ -57,9 +78,8 @@ def _probe(cls_name: str) -> Callable[..., Env]:
 
 
 _REGISTRY: dict[str, Callable[..., Env]] = {
-    **{name: _brax(name) for name in _BRAX_MJX},
-    # The same Brax tasks under explicit names, which stay when the project's own suite takes the
-    # short names.
+    **{name: _task(*where) for name, where in _GYM_TASKS.items()},
+    # Brax's own versions of these tasks (different rewards, contacts and observations).
     **{f"brax-{name}": _brax(name) for name in _BRAX_MJX},
     "pendulum": _pendulum,
     "probe-constant": _probe("ConstantReward"),

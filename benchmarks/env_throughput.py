@@ -1,0 +1,84 @@
+"""Environment steps/s of the project's MJX tasks at 1,024, 4,096 and 16,384 parallel environments,
+with Brax's MJX Ant beside the project's Ant in the same process.
+
+    python benchmarks/env_throughput.py                       # every task, every batch size
+    python benchmarks/env_throughput.py --tasks ant brax-ant --batches 1024
+
+Each measurement compiles a `lax.scan` of 100 auto-resetting steps with random actions in [-1, 1]
+(rescaled to the control range), runs it once to warm up, then times 3 runs. Prints a table last and
+writes JSON to benchmarks/results/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import envs  # noqa: E402
+from envs import wrappers  # noqa: E402
+
+TASKS = ["ant", "brax-ant", "halfcheetah", "hopper", "walker2d", "humanoid", "inverted_pendulum",
+         "inverted_double_pendulum"]
+
+
+def measure(task: str, batch: int, steps: int = 100, repeats: int = 3) -> dict:
+    env = wrappers.AutoReset(wrappers.TimeLimit(wrappers.ActionRescale(envs.make(task)), 1000))
+
+    @jax.jit
+    def rollout(state, key):
+        def body(state, key):
+            action = jax.random.uniform(key, (batch, env.action_size), minval=-1.0, maxval=1.0)
+            return jax.vmap(env.step)(state, action), None
+
+        state, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
+        return state
+
+    t0 = time.perf_counter()
+    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
+    state = rollout(state, jax.random.PRNGKey(1))
+    jax.block_until_ready(state)
+    compile_s = time.perf_counter() - t0
+    times = []
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        state = rollout(state, jax.random.PRNGKey(2 + i))
+        jax.block_until_ready(state)
+        times.append(time.perf_counter() - t0)
+    median = sorted(times)[len(times) // 2]
+    return dict(task=task, batch=batch, steps=steps, compile_and_first_s=round(compile_s, 2),
+                median_s=round(median, 4), env_steps_per_s=round(batch * steps / median, 1))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--tasks", nargs="*", default=TASKS)
+    parser.add_argument("--batches", nargs="*", type=int, default=[1024, 4096, 16384])
+    parser.add_argument("--steps", type=int, default=100)
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    args = parser.parse_args()
+    device = getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform)
+    rows = []
+    for task in args.tasks:
+        for batch in args.batches:
+            rows.append(measure(task, batch, args.steps))
+            print(json.dumps(rows[-1]), flush=True)
+    os.makedirs(args.out, exist_ok=True)
+    path = os.path.join(args.out, f"env_throughput-{device.replace(' ', '_')}.json")
+    with open(path, "w") as f:
+        json.dump(dict(device=device, jax=jax.__version__, rows=rows), f, indent=2)
+    print(f"\nenv steps/s on {device} (jax {jax.__version__}); written to {path}")
+    print(f"{'task':26} {'batch':>7} {'env steps/s':>14} {'compile s':>10}")
+    for row in rows:
+        print(f"{row['task']:26} {row['batch']:>7} {row['env_steps_per_s']:>14,.0f} {row['compile_and_first_s']:>10}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,141 @@
+"""Base class for the project's MuJoCo tasks on MJX, each a port of a Gymnasium v5 task.
+
+A task supplies its model file, frame skip, reset noise, observation and reward; this class gives
+the Brax `Env` interface (`reset`, `step`, `observation_size`, `action_size`) plus `reset_to`, and
+steps the physics exactly as Gymnasium's `MujocoEnv.do_simulation` does: set ctrl, `frame_skip`
+physics steps, then `rne_postconstraint` where contact forces are observed.
+
+Models are read from the XML files that the installed `gymnasium` package ships, so the bodies,
+joints, actuators and options are Gymnasium's own.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.base import Env, State
+
+with contextlib.redirect_stdout(io.StringIO()):  # mujoco.mjx announces its optional Warp backend
+    import mujoco
+    from mujoco import mjx
+
+from envs import mjx_contacts
+
+
+def gymnasium_asset(xml_file: str) -> str:
+    """Path of one of the model files shipped with Gymnasium's MuJoCo environments."""
+    import gymnasium.envs.mujoco as gym_mujoco
+
+    return os.path.join(os.path.dirname(gym_mujoco.__file__), "assets", xml_file)
+
+
+class MjxEnv(Env):
+    xml_file: str = ""
+    frame_skip: int = 1
+    # Contact forces (cfrc_ext) are only filled in by rne_postconstraint, as in Gymnasium.
+    observes_contact_forces: bool = False
+    metric_names: tuple[str, ...] = ()
+
+    def __init__(self):
+        mjx_contacts.install()
+        self.mj_model = mujoco.MjModel.from_xml_path(gymnasium_asset(self.xml_file))
+        self.configure_model(self.mj_model)
+        self.sys = mjx.put_model(self.mj_model)
+        self.init_qpos = np.array(self.mj_model.qpos0)
+        self.init_qvel = np.zeros(self.mj_model.nv)
+        self.dt = float(self.mj_model.opt.timestep) * self.frame_skip
+        ctrl_range = np.array(self.mj_model.actuator_ctrlrange, np.float32)
+        self.action_low, self.action_high = ctrl_range[:, 0], ctrl_range[:, 1]
+        data = mujoco.MjData(self.mj_model)
+        mujoco.mj_forward(self.mj_model, data)
+        self._observation_size = int(self.observation(_CData(data)).shape[-1])
+
+    # --- what a task defines ---------------------------------------------------------------------
+
+    def configure_model(self, model: mujoco.MjModel) -> None:
+        """Adjusts the C model before it is moved to MJX (for options MJX lacks)."""
+
+    def reset_state(self, rng: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """(qpos, qvel) of a new episode: the initial state plus the task's reset noise."""
+        raise NotImplementedError
+
+    def observation(self, data) -> jax.Array:
+        raise NotImplementedError
+
+    def reward(self, before, after, action: jax.Array) -> tuple[jax.Array, jax.Array, dict]:
+        """(reward, terminated, metrics) of the transition from `before` to `after`."""
+        raise NotImplementedError
+
+    # --- the Env interface -----------------------------------------------------------------------
+
+    def reset(self, rng: jax.Array) -> State:
+        return self.reset_to(*self.reset_state(rng))
+
+    def reset_to(self, qpos: jax.Array, qvel: jax.Array) -> State:
+        """The state Gymnasium's `set_state(qpos, qvel)` produces: data reset, then mj_forward."""
+        data = mjx.make_data(self.sys)
+        dtype = data.qpos.dtype
+        data = data.replace(qpos=jnp.asarray(qpos, dtype), qvel=jnp.asarray(qvel, dtype))
+        data = mjx.forward(self.sys, data)
+        zero = jnp.zeros((), dtype)
+        metrics = {name: zero for name in self.metric_names}
+        return State(pipeline_state=data, obs=self.observation(data), reward=zero, done=zero,
+                     metrics=metrics, info={})
+
+    def step(self, state: State, action: jax.Array) -> State:
+        before = state.pipeline_state
+        after = self.simulate(before, action)
+        reward, terminated, metrics = self.reward(before, after, action)
+        return state.replace(pipeline_state=after, obs=self.observation(after), reward=reward,
+                             done=terminated.astype(reward.dtype), metrics=metrics)
+
+    def simulate(self, data, action: jax.Array):
+        data = data.replace(ctrl=jnp.asarray(action, data.ctrl.dtype))
+        for _ in range(self.frame_skip):
+            # Unrolled rather than a fori_loop: in float64 MJX's contact data mixes int32 and int64
+            # and a loop carry rejects that; frame skips are small (2 to 5).
+            data = mjx.step(self.sys, data)
+        if self.observes_contact_forces:
+            data = mjx.rne_postconstraint(self.sys, data)
+        return data
+
+    @property
+    def observation_size(self) -> int:
+        return self._observation_size
+
+    @property
+    def action_size(self) -> int:
+        return int(self.mj_model.nu)
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    # --- helpers for tasks -----------------------------------------------------------------------
+
+    def uniform_noise(self, rng: jax.Array, scale: float) -> tuple[jax.Array, jax.Array]:
+        key_q, key_v = jax.random.split(rng)
+        qpos = self.init_qpos + jax.random.uniform(key_q, (self.mj_model.nq,), minval=-scale, maxval=scale)
+        qvel = self.init_qvel + jax.random.uniform(key_v, (self.mj_model.nv,), minval=-scale, maxval=scale)
+        return qpos, qvel
+
+    def uniform_qpos_normal_qvel(self, rng: jax.Array, scale: float) -> tuple[jax.Array, jax.Array]:
+        key_q, key_v = jax.random.split(rng)
+        qpos = self.init_qpos + jax.random.uniform(key_q, (self.mj_model.nq,), minval=-scale, maxval=scale)
+        qvel = self.init_qvel + scale * jax.random.normal(key_v, (self.mj_model.nv,))
+        return qpos, qvel
+
+
+class _CData:
+    """Lets `observation` run once on a C MjData to learn the observation size."""
+
+    def __init__(self, data):
+        self._data = data
+
+    def __getattr__(self, name):
+        return jnp.asarray(getattr(self._data, name))

@@ -1,0 +1,70 @@
+"""The project's MJX tasks: sizes, the Env interface, batching, episodes."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from envs import wrappers
+
+# Gymnasium v5 observation and action sizes with default options.
+SIZES = {
+    "ant": (105, 8),
+    "halfcheetah": (17, 6),
+    "hopper": (11, 3),
+    "walker2d": (17, 6),
+    "humanoid": (348, 17),
+    "inverted_pendulum": (4, 1),
+    "inverted_double_pendulum": (9, 1),
+}
+
+
+@pytest.mark.parametrize("task", sorted(SIZES))
+def test_sizes_and_control_range_match_gymnasium_v5(task):
+    env = envs.make(task)
+    assert (env.observation_size, env.action_size) == SIZES[task]
+    assert env.backend == "mjx"
+    low, high = wrappers.action_bounds(env)
+    gym_low, gym_high = env.mj_model.actuator_ctrlrange.T
+    np.testing.assert_array_equal(low, gym_low)
+    np.testing.assert_array_equal(high, gym_high)
+
+
+def test_batched_stepping_equals_unbatched():
+    env = envs.make("inverted_double_pendulum")
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+    actions = jax.random.uniform(jax.random.PRNGKey(1), (3, 1), minval=-1, maxval=1)
+    batched = jax.jit(jax.vmap(env.step))(jax.jit(jax.vmap(env.reset))(keys), actions)
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    for i in range(3):
+        single = step(reset(keys[i]), actions[i])
+        np.testing.assert_allclose(batched.obs[i], single.obs, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(batched.reward[i], single.reward, rtol=1e-5, atol=1e-6)
+        assert float(batched.done[i]) == float(single.done)
+
+
+def test_reset_to_sets_the_state_exactly_and_reset_draws_noise():
+    env = envs.make("hopper")
+    qpos = env.init_qpos + 0.01
+    qvel = env.init_qvel - 0.02
+    state = jax.jit(env.reset_to)(qpos, qvel)
+    np.testing.assert_allclose(state.pipeline_state.qpos, qpos, rtol=1e-6)
+    np.testing.assert_allclose(state.obs[:5], qpos[1:], rtol=1e-6)
+    a, b = jax.jit(env.reset)(jax.random.PRNGKey(0)), jax.jit(env.reset)(jax.random.PRNGKey(1))
+    assert not np.allclose(a.obs, b.obs)
+    assert np.max(np.abs(a.pipeline_state.qpos - env.init_qpos)) <= 5e-3 + 1e-7
+
+
+def test_inverted_pendulum_terminates_when_the_pole_falls():
+    env = wrappers.TimeLimit(envs.make("inverted_pendulum"), 1000)
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    step = jax.jit(env.step)
+    done_at = None
+    for t in range(100):
+        state = step(state, jnp.array([3.0]))  # full push: the pole tips over
+        if float(state.done):
+            done_at = t
+            break
+    assert done_at is not None and float(state.info["truncation"]) == 0.0
+    assert abs(float(state.obs[1])) > 0.2 and float(state.reward) == 0.0
