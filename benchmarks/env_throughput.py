@@ -18,15 +18,22 @@ import sys
 import time
 
 import jax
-import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import envs  # noqa: E402
 from envs import wrappers  # noqa: E402
 
-TASKS = ["ant", "brax-ant", "halfcheetah", "hopper", "walker2d", "humanoid", "inverted_pendulum",
-         "inverted_double_pendulum"]
+TASKS = [
+    "ant",
+    "brax-ant",
+    "halfcheetah",
+    "hopper",
+    "walker2d",
+    "humanoid",
+    "inverted_pendulum",
+    "inverted_double_pendulum",
+]
 
 
 def measure(task: str, batch: int, steps: int = 100, repeats: int = 3) -> dict:
@@ -53,12 +60,20 @@ def measure(task: str, batch: int, steps: int = 100, repeats: int = 3) -> dict:
         jax.block_until_ready(state)
         times.append(time.perf_counter() - t0)
     median = sorted(times)[len(times) // 2]
-    return dict(task=task, batch=batch, steps=steps, compile_and_first_s=round(compile_s, 2),
-                median_s=round(median, 4), env_steps_per_s=round(batch * steps / median, 1))
+    return dict(
+        task=task,
+        batch=batch,
+        steps=steps,
+        compile_and_first_s=round(compile_s, 2),
+        median_s=round(median, 4),
+        env_steps_per_s=round(batch * steps / median, 1),
+    )
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--tasks", nargs="*", default=TASKS)
     parser.add_argument("--batches", nargs="*", type=int, default=[1024, 4096, 16384])
     parser.add_argument("--steps", type=int, default=100)
@@ -77,7 +92,8 @@ def main() -> None:
     print(f"\nenv steps/s on {device} (jax {jax.__version__}); written to {path}")
     print(f"{'task':26} {'batch':>7} {'env steps/s':>14} {'compile s':>10}")
     for row in rows:
-        print(f"{row['task']:26} {row['batch']:>7} {row['env_steps_per_s']:>14,.0f} {row['compile_and_first_s']:>10}")
+        rate, compile_s = row["env_steps_per_s"], row["compile_and_first_s"]
+        print(f"{row['task']:26} {row['batch']:>7} {rate:>14,.0f} {compile_s:>10}")
 
 
 if __name__ == "__main__":

@@ -93,13 +93,31 @@ def names() -> list[str]:
 
 
 def check_name(name: str) -> None:
-    if name not in _REGISTRY:
-        raise UnknownEnvError(f"unknown environment {name!r}; known: {', '.join(names())}")
+    if name in _REGISTRY:
+        return
+    if name.startswith("playground-"):
+        from envs import playground
+
+        suite = playground.suite_names()
+        if not suite:
+            raise UnknownEnvError(
+                f"{name} needs MuJoCo Playground, which is not installed; run pip install -e '.[playground]'"
+            )
+        if name.removeprefix("playground-") in suite:
+            return
+        raise UnknownEnvError(f"unknown Playground task {name!r}; known: {', '.join(suite)}")
+    raise UnknownEnvError(
+        f"unknown environment {name!r}; known: {', '.join(names())}, and playground-<DM Control task>"
+    )
 
 
 def make(name: str, **kwargs) -> Env:
-    """Builds the environment registered under `name` (see `names()`)."""
+    """Builds the environment registered under `name` (see `names()`; also playground-<Task>)."""
     check_name(name)
+    if name not in _REGISTRY:
+        from envs import playground
+
+        return playground.make(name, **kwargs)
     return _REGISTRY[name](**kwargs)
 
 

@@ -67,8 +67,12 @@ class _PlanarWalker(MjxEnv):
         healthy = self.is_healthy(after)
         survive = healthy.astype(x_velocity.dtype)
         ctrl = _ctrl_cost(1e-3, action)
-        metrics = {"reward_forward": x_velocity, "reward_ctrl": -ctrl, "reward_survive": survive,
-                   "x_velocity": x_velocity}
+        metrics = {
+            "reward_forward": x_velocity,
+            "reward_ctrl": -ctrl,
+            "reward_survive": survive,
+            "x_velocity": x_velocity,
+        }
         return x_velocity + survive - ctrl, ~healthy, metrics
 
 
@@ -93,8 +97,14 @@ class Ant(MjxEnv):
     xml_file = "ant.xml"
     frame_skip = 5
     observes_contact_forces = True
-    metric_names = ("reward_forward", "reward_ctrl", "reward_contact", "reward_survive", "x_velocity",
-                    "y_velocity")
+    metric_names = (
+        "reward_forward",
+        "reward_ctrl",
+        "reward_contact",
+        "reward_survive",
+        "x_velocity",
+        "y_velocity",
+    )
     main_body = 1
 
     def reset_state(self, rng):
@@ -114,8 +124,14 @@ class Ant(MjxEnv):
         survive = healthy.astype(xy_velocity.dtype)
         ctrl = _ctrl_cost(0.5, action)
         contact = 5e-4 * jnp.sum(jnp.square(self._contact_forces(after)))
-        metrics = {"reward_forward": xy_velocity[0], "reward_ctrl": -ctrl, "reward_contact": -contact,
-                   "reward_survive": survive, "x_velocity": xy_velocity[0], "y_velocity": xy_velocity[1]}
+        metrics = {
+            "reward_forward": xy_velocity[0],
+            "reward_ctrl": -ctrl,
+            "reward_contact": -contact,
+            "reward_survive": survive,
+            "x_velocity": xy_velocity[0],
+            "y_velocity": xy_velocity[1],
+        }
         return xy_velocity[0] + survive - ctrl - contact, ~healthy, metrics
 
 
@@ -135,8 +151,16 @@ class Humanoid(MjxEnv):
         return self.uniform_noise(rng, 1e-2)
 
     def observation(self, data):
-        return jnp.concatenate([data.qpos[2:], data.qvel, data.cinert[1:].ravel(), data.cvel[1:].ravel(),
-                                data.qfrc_actuator[6:], data.cfrc_ext[1:].ravel()])
+        return jnp.concatenate(
+            [
+                data.qpos[2:],
+                data.qvel,
+                data.cinert[1:].ravel(),
+                data.cvel[1:].ravel(),
+                data.qfrc_actuator[6:],
+                data.cfrc_ext[1:].ravel(),
+            ]
+        )
 
     def _mass_center(self, data):
         mass = self.sys.body_mass
@@ -149,6 +173,11 @@ class Humanoid(MjxEnv):
         ctrl = _ctrl_cost(0.1, after.ctrl)
         contact = jnp.minimum(5e-7 * jnp.sum(jnp.square(after.cfrc_ext)), 10.0)
         forward = 1.25 * x_velocity
-        metrics = {"reward_forward": forward, "reward_ctrl": -ctrl, "reward_contact": -contact,
-                   "reward_survive": survive, "x_velocity": x_velocity}
+        metrics = {
+            "reward_forward": forward,
+            "reward_ctrl": -ctrl,
+            "reward_contact": -contact,
+            "reward_survive": survive,
+            "x_velocity": x_velocity,
+        }
         return forward + survive - ctrl - contact, ~healthy, metrics

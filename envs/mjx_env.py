@@ -84,15 +84,21 @@ class MjxEnv(Env):
         data = mjx.forward(self.sys, data)
         zero = jnp.zeros((), dtype)
         metrics = {name: zero for name in self.metric_names}
-        return State(pipeline_state=data, obs=self.observation(data), reward=zero, done=zero,
-                     metrics=metrics, info={})
+        return State(
+            pipeline_state=data, obs=self.observation(data), reward=zero, done=zero, metrics=metrics, info={}
+        )
 
     def step(self, state: State, action: jax.Array) -> State:
         before = state.pipeline_state
         after = self.simulate(before, action)
         reward, terminated, metrics = self.reward(before, after, action)
-        return state.replace(pipeline_state=after, obs=self.observation(after), reward=reward,
-                             done=terminated.astype(reward.dtype), metrics=metrics)
+        return state.replace(
+            pipeline_state=after,
+            obs=self.observation(after),
+            reward=reward,
+            done=terminated.astype(reward.dtype),
+            metrics=metrics,
+        )
 
     def simulate(self, data, action: jax.Array):
         data = data.replace(ctrl=jnp.asarray(action, data.ctrl.dtype))

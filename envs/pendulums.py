@@ -34,8 +34,15 @@ class InvertedDoublePendulum(MjxEnv):
         return self.uniform_qpos_normal_qvel(rng, 0.1)
 
     def observation(self, data):
-        return jnp.concatenate([data.qpos[:1], jnp.sin(data.qpos[1:]), jnp.cos(data.qpos[1:]),
-                                jnp.clip(data.qvel, -10.0, 10.0), jnp.clip(data.qfrc_constraint, -10.0, 10.0)[:1]])
+        return jnp.concatenate(
+            [
+                data.qpos[:1],
+                jnp.sin(data.qpos[1:]),
+                jnp.cos(data.qpos[1:]),
+                jnp.clip(data.qvel, -10.0, 10.0),
+                jnp.clip(data.qfrc_constraint, -10.0, 10.0)[:1],
+            ]
+        )
 
     def reward(self, before, after, action):
         x, y = after.site_xpos[0, 0], after.site_xpos[0, 2]

@@ -36,7 +36,9 @@ def near_termination_states(gym_env, rng, before: int, tries: int = 20):
         history = []
         for _ in range(1000):
             history.append((gym_env.data.qpos.copy(), gym_env.data.qvel.copy()))
-            _, _, terminated, _, _ = gym_env.step(rng.uniform(gym_env.action_space.low, gym_env.action_space.high))
+            _, _, terminated, _, _ = gym_env.step(
+                rng.uniform(gym_env.action_space.low, gym_env.action_space.high)
+            )
             if terminated:
                 if len(history) > before:
                     return history[-before]
@@ -47,6 +49,7 @@ def near_termination_states(gym_env, rng, before: int, tries: int = 20):
 def compare(task: str, starts: int, steps: int, seed: int) -> dict:
     import gymnasium as gym
     import jax
+    import mujoco
 
     import envs
 
@@ -65,6 +68,8 @@ def compare(task: str, starts: int, steps: int, seed: int) -> dict:
 
     runs = []
     for kind, qpos, qvel in start_states:
+        # As Gymnasium's reset does: clear the data (contact forces included), then set the state.
+        mujoco.mj_resetData(gym_env.model, gym_env.data)
         gym_env.set_state(qpos, qvel)
         gym_obs = gym_env._get_obs()
         state = reset_to(qpos, qvel)
@@ -81,8 +86,17 @@ def compare(task: str, starts: int, steps: int, seed: int) -> dict:
             # Keep stepping past a termination: the physics stays comparable, and so do the flags.
             if gym_terminated and terminated_at is None:
                 terminated_at = t
-        runs.append(dict(kind=kind, steps=len(reward_err), obs_err=obs_err, reward_err=reward_err,
-                         qpos_err=qpos_err, termination_mismatches=mismatches, terminated_at=terminated_at))
+        runs.append(
+            dict(
+                kind=kind,
+                steps=len(reward_err),
+                obs_err=obs_err,
+                reward_err=reward_err,
+                qpos_err=qpos_err,
+                termination_mismatches=mismatches,
+                terminated_at=terminated_at,
+            )
+        )
     return dict(task=task, x64=bool(jax.config.jax_enable_x64), runs=runs)
 
 

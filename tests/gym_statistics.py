@@ -33,9 +33,14 @@ def gait(t: np.ndarray, action_size: int) -> np.ndarray:
 def summarize(returns, lengths, terminated) -> dict:
     returns, lengths = np.asarray(returns, float), np.asarray(lengths, float)
     n = len(returns)
-    return dict(episodes=n, return_mean=float(returns.mean()), return_se=float(returns.std(ddof=1) / np.sqrt(n)),
-                length_mean=float(lengths.mean()), length_se=float(lengths.std(ddof=1) / np.sqrt(n)),
-                terminated_fraction=float(np.mean(terminated)))
+    return dict(
+        episodes=n,
+        return_mean=float(returns.mean()),
+        return_se=float(returns.std(ddof=1) / np.sqrt(n)),
+        length_mean=float(lengths.mean()),
+        length_se=float(lengths.std(ddof=1) / np.sqrt(n)),
+        terminated_fraction=float(np.mean(terminated)),
+    )
 
 
 def gymnasium_episodes(task: str, policy: str, episodes: int, seed: int) -> dict:
@@ -104,9 +109,13 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=32)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    report = {policy: dict(gymnasium=gymnasium_episodes(args.task, policy, args.episodes, args.seed),
-                           mjx=mjx_episodes(args.task, policy, args.episodes, args.seed))
-              for policy in ("random", "gait")}
+    report = {
+        policy: dict(
+            gymnasium=gymnasium_episodes(args.task, policy, args.episodes, args.seed),
+            mjx=mjx_episodes(args.task, policy, args.episodes, args.seed),
+        )
+        for policy in ("random", "gait")
+    }
     print(json.dumps(dict(task=args.task, **report)))
 
 

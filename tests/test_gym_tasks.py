@@ -1,9 +1,11 @@
 """The project's MJX tasks: sizes, the Env interface, batching, episodes."""
 
+import gymnasium as gym
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from gym_parity import GYM_IDS
 
 import envs
 from envs import wrappers
@@ -26,9 +28,10 @@ def test_sizes_and_control_range_match_gymnasium_v5(task):
     assert (env.observation_size, env.action_size) == SIZES[task]
     assert env.backend == "mjx"
     low, high = wrappers.action_bounds(env)
-    gym_low, gym_high = env.mj_model.actuator_ctrlrange.T
-    np.testing.assert_array_equal(low, gym_low)
-    np.testing.assert_array_equal(high, gym_high)
+    space = gym.make(GYM_IDS[task]).action_space
+    np.testing.assert_allclose(low, space.low, rtol=1e-7)
+    np.testing.assert_allclose(high, space.high, rtol=1e-7)
+    assert gym.make(GYM_IDS[task]).observation_space.shape == (env.observation_size,)
 
 
 def test_batched_stepping_equals_unbatched():
@@ -68,3 +71,27 @@ def test_inverted_pendulum_terminates_when_the_pole_falls():
             break
     assert done_at is not None and float(state.info["truncation"]) == 0.0
     assert abs(float(state.obs[1])) > 0.2 and float(state.reward) == 0.0
+
+
+def _playground_installed() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("mujoco_playground") is not None
+
+
+@pytest.mark.skipif(_playground_installed(), reason="checks the message shown without the extra")
+def test_playground_tasks_say_how_to_install_the_extra():
+    with pytest.raises(envs.UnknownEnvError, match=r"pip install -e '\.\[playground\]'"):
+        envs.make("playground-CheetahRun")
+
+
+@pytest.mark.skipif(not _playground_installed(), reason="needs the playground extra")
+def test_playground_task_runs_through_the_wrappers():
+    env = envs.make("playground-CartpoleBalance")
+    wrapped = wrappers.AutoReset(wrappers.TimeLimit(wrappers.ActionRescale(env), 5))
+    state = jax.jit(jax.vmap(wrapped.reset))(jax.random.split(jax.random.PRNGKey(0), 2))
+    step = jax.jit(jax.vmap(wrapped.step))
+    for _ in range(6):
+        state = step(state, jnp.zeros((2, env.action_size)))
+    assert state.obs.shape == (2, env.observation_size)
+    np.testing.assert_array_equal(state.info["steps"], 1)  # reset after the 5-step limit

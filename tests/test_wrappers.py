@@ -80,11 +80,11 @@ def test_registry_lists_known_names_on_a_typo():
     message = str(err.value)
     assert "antt" in message and "ant" in message and "halfcheetah" in message and "\n" not in message
     for name in ("ant", "halfcheetah", "hopper", "walker2d", "humanoid", "inverted_pendulum"):
-        assert name in envs.names()
+        assert name in envs.names() and f"brax-{name}" in envs.names()
 
 
 def test_brax_mjx_environment_steps_with_the_wrappers():
-    env = envs.make("inverted_pendulum")
+    env = envs.make("brax-inverted_pendulum")
     assert env.backend == "mjx"
     low, high = wrappers.action_bounds(env)
     np.testing.assert_array_equal(low, [-3.0]) and np.testing.assert_array_equal(high, [3.0])
