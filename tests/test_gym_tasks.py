@@ -35,7 +35,7 @@ def test_sizes_and_control_range_match_gymnasium_v5(task):
 
 
 def test_batched_stepping_equals_unbatched():
-    env = envs.make("inverted_double_pendulum")
+    env = envs.make("inverted_pendulum")
     keys = jax.random.split(jax.random.PRNGKey(0), 3)
     actions = jax.random.uniform(jax.random.PRNGKey(1), (3, 1), minval=-1, maxval=1)
     batched = jax.jit(jax.vmap(env.step))(jax.jit(jax.vmap(env.reset))(keys), actions)
