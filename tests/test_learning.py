@@ -33,12 +33,26 @@ PROBE = TrainConfig(
 )
 
 
-def train_probe(env_name, **sac_overrides):
-    config = dataclasses.replace(PROBE, env=env_name, sac=dataclasses.replace(PROBE.sac, **sac_overrides))
-    trainer = make_trainer(config, envs.make(env_name))
-    carry = trainer.prefill(trainer.init(seed_keys(0, 1)))
+def train(config: TrainConfig):
+    """Runs the compiled loop of `config` to its end; returns the trainer and the final carry."""
+    trainer = make_trainer(config, envs.make(config.env))
+    carry = trainer.prefill(trainer.init(seed_keys(config.seed, config.num_seeds)))
     for _ in range(trainer.schedule.num_chunks):
         carry, _ = trainer.train_chunk(carry)
+    return trainer, carry
+
+
+def evaluate_pendulum(total_steps: int, num_seeds: int) -> np.ndarray:
+    """Mean deterministic return per seed after training Pendulum's preset for total_steps."""
+    config = dataclasses.replace(preset("pendulum"), total_steps=total_steps, num_seeds=num_seeds)
+    trainer, carry = train(config)
+    result = trainer.evaluate(carry, jax.random.split(jax.random.PRNGKey(42), num_seeds))
+    return np.mean(result.episode_return, axis=1)
+
+
+def train_probe(env_name, **sac_overrides):
+    config = dataclasses.replace(PROBE, env=env_name, sac=dataclasses.replace(PROBE.sac, **sac_overrides))
+    trainer, carry = train(config)
     state = jax.tree.map(lambda x: x[0], carry.sac)
     return trainer.agent, state
 
@@ -72,22 +86,11 @@ def test_two_steps_discount_the_second_reward():
 
 def test_pendulum_is_solved_within_a_cpu_budget():
     """Random play scores about -1,200 on Pendulum; SAC reaches about -150 within 10k steps."""
-    config = dataclasses.replace(preset("pendulum"), total_steps=11_000, num_seeds=1)
-    trainer = make_trainer(config, envs.make("pendulum"))
-    carry = trainer.prefill(trainer.init(seed_keys(0, 1)))
-    for _ in range(trainer.schedule.num_chunks):
-        carry, _ = trainer.train_chunk(carry)
-    result = trainer.evaluate(carry, jax.random.split(jax.random.PRNGKey(42), 1))
-    mean_return = float(np.mean(result.episode_return))
+    mean_return = float(evaluate_pendulum(11_000, num_seeds=1)[0])
     assert mean_return > -300, mean_return
 
 
 def test_pendulum_three_seeds_all_learn():
     """--num-seeds: three agents in one compiled program each learn on their own."""
-    config = dataclasses.replace(preset("pendulum"), total_steps=15_000, num_seeds=3)
-    trainer = make_trainer(config, envs.make("pendulum"))
-    carry = trainer.prefill(trainer.init(seed_keys(0, 3)))
-    for _ in range(trainer.schedule.num_chunks):
-        carry, _ = trainer.train_chunk(carry)
-    result = trainer.evaluate(carry, jax.random.split(jax.random.PRNGKey(42), 3))
-    assert np.all(np.mean(result.episode_return, axis=1) > -300)
+    returns = evaluate_pendulum(15_000, num_seeds=3)
+    assert np.all(returns > -300), returns
