@@ -2,53 +2,111 @@
 
 `--env` picks the environment and its preset (sac_jax/presets.py); every other flag overrides one
 field of the configuration. `python train.py --env ant --help` lists them with the preset's values.
+`python train.py --resume RUN_DIR [--total-steps N]` continues a run from its last checkpoint.
+
+Exit status: 0 when the run completes or stops on Ctrl-C/SIGTERM with a checkpoint written; 2 for a
+mistake in the command line or the files it names (one line on stderr, nothing written); 1 when
+training diverges (non-finite values); 130 when a second Ctrl-C stops it at once.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import sys
 
 
-def _fail(message: str) -> None:
+def _fail(message: str, status: int = 2) -> None:
     print(f"error: {message}", file=sys.stderr)
-    sys.exit(2)
+    sys.exit(status)
+
+
+def _one_line(tyro_output: str) -> str:
+    """The message of tyro's boxed parse error, on one line ('Perhaps you meant' folded in)."""
+    lines = [line.strip(" │╭╮╰╯") for line in tyro_output.splitlines()]
+    lines = [line for line in lines if line.strip("─-")]
+    message = lines[1] if len(lines) > 1 else (lines[0] if lines else "invalid command line")
+    if "Perhaps you meant:" in lines:
+        guess = lines[lines.index("Perhaps you meant:") + 1].split()[0]
+        message += f"; did you mean {guess}?"
+    return f"{message} (see python train.py --help)"
+
+
+def _parse_config(argv: list[str], default):
+    import tyro
+
+    from sac_jax.config import TrainConfig
+
+    if any(arg in ("-h", "--help") for arg in argv):
+        return tyro.cli(
+            TrainConfig, default=default, args=argv, config=(tyro.conf.OmitArgPrefixes,), description=__doc__
+        )
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured), contextlib.redirect_stdout(captured):
+            return tyro.cli(TrainConfig, default=default, args=argv, config=(tyro.conf.OmitArgPrefixes,))
+    except SystemExit as e:
+        if e.code in (0, None):
+            sys.stdout.write(captured.getvalue())
+            raise
+        _fail(_one_line(captured.getvalue()))
+
+
+def _parse_resume(argv: list[str]) -> tuple[str, int | None]:
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--resume")
+    parser.add_argument("--total-steps", type=int)
+    try:
+        known, rest = parser.parse_known_args(argv)
+    except SystemExit:
+        _fail("--resume takes a run directory and optionally --total-steps N (an integer)")
+    if rest:
+        flag = next((a for a in rest if a.startswith("-")), rest[0])
+        _fail(
+            f"{flag} cannot be combined with --resume: a resumed run keeps its config.json; "
+            "only --total-steps may change"
+        )
+    return known.resume, known.total_steps
 
 
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--env", default="ant")
-    known, _ = pre.parse_known_args(argv)
+    pre.add_argument("--resume")
+    try:
+        known, _ = pre.parse_known_args(argv)
+    except SystemExit:
+        _fail("--env and --resume each need a value")
 
     import envs
 
-    try:
-        envs.check_name(known.env)
-    except envs.UnknownEnvError as e:
-        _fail(f"--env: {e}")
+    if known.resume is None:
+        try:
+            envs.check_name(known.env)
+        except envs.UnknownEnvError as e:
+            _fail(f"--env: {e}")
 
-    import tyro
-
-    from sac_jax.config import TrainConfig
+    from sac_jax import run
     from sac_jax.presets import preset
-    from sac_jax.run import run
     from sac_jax.validation import ConfigError
 
-    config = tyro.cli(
-        TrainConfig,
-        default=preset(known.env),
-        args=argv,
-        config=(tyro.conf.OmitArgPrefixes,),
-        description=__doc__,
-    )
     try:
-        run(config)
+        if known.resume is not None:
+            run_dir, total_steps = _parse_resume(argv)
+            result = run.resume(run_dir, total_steps)
+        else:
+            result = run.start(_parse_config(argv, preset(known.env)))
     except ConfigError as e:
         _fail(str(e))
+    except run.DivergedError as e:
+        _fail(str(e), status=1)
+    except run.Interrupted as e:
+        _fail(str(e), status=130)
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        sys.exit(130)
+        _fail("interrupted before training started; nothing was written", status=130)
+    del result
 
 
 if __name__ == "__main__":

@@ -83,9 +83,11 @@ def ours_config(env: str, setting: dict, num_seeds: int = 1) -> TrainConfig:
     )
 
 
-def bench_ours(env_name: str, setting: dict, chunks: int, num_seeds: int = 1) -> dict:
+def bench_ours(
+    env_name: str, setting: dict, chunks: int, num_seeds: int = 1, check_finite: bool = True
+) -> dict:
     config = ours_config(env_name, setting, num_seeds)
-    trainer = make_trainer(config, envs.make(env_name))
+    trainer = make_trainer(config, envs.make(env_name), check_finite=check_finite)
     start = time.perf_counter()
     carry = trainer.prefill(trainer.init(seed_keys(0, num_seeds)))
     carry, _ = trainer.train_chunk(carry)  # compiles the chunk
@@ -101,6 +103,7 @@ def bench_ours(env_name: str, setting: dict, chunks: int, num_seeds: int = 1) ->
         impl="ours",
         env=env_name,
         num_seeds=num_seeds,
+        guard=check_finite,
         warmup_and_compile_s=round(warmup_s, 2),
         env_steps=env_steps,
         train_s=round(elapsed, 3),
@@ -159,6 +162,10 @@ def main() -> None:
     parser.add_argument("--brax-steps", type=int, default=400_000, help="env steps of the Brax run")
     parser.add_argument("--skip-brax", action="store_true")
     parser.add_argument("--seeds", type=int, nargs="*", default=[], help="also time these seed counts")
+    parser.add_argument(
+        "--guard-env",
+        help="also time the loop on this env with and without the divergence guard (e.g. pendulum)",
+    )
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     args = parser.parse_args()
 
@@ -180,6 +187,10 @@ def main() -> None:
     for num_seeds in args.seeds:
         rows.append(bench_ours(args.env, setting, args.chunks, num_seeds))
         print(json.dumps(rows[-1]), flush=True)
+    if args.guard_env:
+        for check_finite in (True, False):
+            rows.append(bench_ours(args.guard_env, setting, args.chunks, check_finite=check_finite))
+            print(json.dumps(rows[-1]), flush=True)
     if not args.skip_brax:
         from brax_baseline import run_brax_sac
 
@@ -206,11 +217,16 @@ def main() -> None:
         json.dump(dict(meta=meta, rows=rows), f, indent=2)
 
     print(f"\nthroughput on {meta['device']} (commit {meta['commit']}, jax {meta['jax']}); written to {path}")
-    print(f"{'impl':8} {'seeds':>5} {'env steps/s':>12} {'updates/s':>11} {'warm-up+compile s':>18}")
+    print(
+        f"{'impl':8} {'env':10} {'guard':>5} {'seeds':>5} {'env steps/s':>12} {'updates/s':>11} "
+        f"{'warm-up+compile s':>18}"
+    )
     for row in rows:
         warmup = row.get("warmup_and_compile_s", row.get("first_eval_s")) or 0
+        guard = {True: "on", False: "off"}.get(row.get("guard"), "")
         print(
-            f"{row['impl']:8} {row.get('num_seeds', 1):>5} {row.get('env_steps_per_s') or 0:>12,.0f} "
+            f"{row['impl']:8} {row.get('env', ''):10} {guard:>5} {row.get('num_seeds', 1):>5} "
+            f"{row.get('env_steps_per_s') or 0:>12,.0f} "
             f"{row.get('updates_per_s') or 0:>11,.0f} {warmup:>18.1f}"
         )
     brax = next((r for r in rows if r["impl"] == "brax"), None)

@@ -1,22 +1,146 @@
-"""Saving and loading agent parameters with orbax."""
+"""Full-state checkpoints of a training run, with orbax.
+
+A checkpoint holds the whole loop carry (every parameter, target and optimiser state, alpha, the
+normaliser, the replay buffer, the environment states, the RNG key and the env-step counter of
+every seed) and a JSON record: format version, config, chunk index, wall time, the number of
+progress rows written so far and the path, shape and dtype of every array.
+
+Writes are synchronous and atomic: orbax writes into a temporary directory and renames it only once
+complete, and lists only renamed ones, so a write cut off at any point (kill -9 included) is never
+read back. The last `keep` checkpoints are kept.
+
+Arrays are stored flat under numbered names, with their tree paths in the record: orbax cannot store
+zero-size arrays (MJX keeps some), and the record lets a mismatch be named leaf by leaf.
+"""
 
 from __future__ import annotations
 
 import os
+from typing import Any
 
+import jax
+import jax.numpy as jnp
 import orbax.checkpoint as ocp
 
-from sac_jax.agent import SACState
+from sac_jax.validation import ConfigError
+
+FORMAT_VERSION = 1
+DIRNAME = "checkpoints"
 
 
-def save_final(path: str, state: SACState) -> None:
-    """Writes the agent's state (every parameter, target, optimiser state, alpha, normaliser)."""
-    with ocp.StandardCheckpointer() as checkpointer:
-        checkpointer.save(os.path.abspath(path), state._asdict())
+class CheckpointError(ConfigError):
+    """A checkpoint that is missing, unreadable or does not fit the run; the message is one line."""
 
 
-def load_final(path: str, like: SACState) -> SACState:
-    """Reads a state written by `save_final`; `like` supplies the tree structure and shapes."""
-    with ocp.StandardCheckpointer() as checkpointer:
-        restored = checkpointer.restore(os.path.abspath(path), like._asdict())
-    return SACState(**restored)
+def _specs(tree) -> list[dict]:
+    leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
+    return [
+        dict(path=jax.tree_util.keystr(path), shape=list(leaf.shape), dtype=str(leaf.dtype))
+        for path, leaf in leaves
+    ]
+
+
+def _name(index: int) -> str:
+    return f"leaf{index:05d}"
+
+
+def _stored(tree) -> dict[str, Any]:
+    """The non-empty leaves of `tree` by stored name."""
+    return {_name(i): leaf for i, leaf in enumerate(jax.tree.leaves(tree)) if leaf.size}
+
+
+def describe_mismatch(saved: list[dict], expected: list[dict]) -> str | None:
+    """A one-line account of the first differences between two spec lists, or None if they agree."""
+    saved_by_path = {s["path"]: s for s in saved}
+    expected_by_path = {s["path"]: s for s in expected}
+    problems = []
+    for path, spec in expected_by_path.items():
+        old = saved_by_path.get(path)
+        if old is None:
+            problems.append(f"{path} is missing")
+        elif (old["shape"], old["dtype"]) != (spec["shape"], spec["dtype"]):
+            was, now = f"{old['dtype']}{old['shape']}", f"{spec['dtype']}{spec['shape']}"
+            problems.append(f"{path} is {was} in the checkpoint, {now} now")
+    problems += [f"{path} is not expected" for path in saved_by_path if path not in expected_by_path]
+    if not problems:
+        return None
+    more = f" (and {len(problems) - 3} more)" if len(problems) > 3 else ""
+    return "; ".join(problems[:3]) + more
+
+
+class CheckpointStore:
+    """The checkpoints of one run directory: `save` after a chunk, `restore` to resume."""
+
+    def __init__(self, run_dir: str, keep: int = 3, create: bool = True):
+        self.directory = os.path.join(os.path.abspath(run_dir), DIRNAME)
+        if not create and not os.path.isdir(self.directory):
+            raise CheckpointError(f"{run_dir} has no {DIRNAME}/ directory; it is not a sac-jax run")
+        options = ocp.CheckpointManagerOptions(
+            max_to_keep=keep,
+            enable_async_checkpointing=False,
+            create=create,
+            cleanup_tmp_directories=True,
+        )
+        self._manager = ocp.CheckpointManager(self.directory, options=options)
+
+    def steps(self) -> list[int]:
+        """Env steps (per seed) of the complete checkpoints, oldest first."""
+        return sorted(self._manager.all_steps())
+
+    def save(self, env_steps: int, carry, record: dict) -> None:
+        record = dict(record, format_version=FORMAT_VERSION, specs=_specs(carry))
+        args = ocp.args.Composite(
+            arrays=ocp.args.StandardSave(_stored(carry)), record=ocp.args.JsonSave(record)
+        )
+        self._manager.save(env_steps, args=args, force=True)
+        self._manager.wait_until_finished()
+
+    def read_record(self, env_steps: int) -> dict:
+        restored = self._manager.restore(env_steps, args=ocp.args.Composite(record=ocp.args.JsonRestore()))
+        return restored.record
+
+    def restore(self, env_steps: int, like) -> tuple[Any, dict]:
+        """Reads checkpoint `env_steps` into a tree shaped like `like` (arrays or ShapeDtypeStructs)."""
+        path = os.path.join(self.directory, str(env_steps))
+        try:
+            record = self.read_record(env_steps)
+        except Exception as e:  # orbax raises many types for a damaged directory
+            raise CheckpointError(f"checkpoint {path} is unreadable ({type(e).__name__})") from None
+        version = record.get("format_version")
+        if version != FORMAT_VERSION:
+            raise CheckpointError(
+                f"checkpoint {path} has format version {version}, this sac-jax reads {FORMAT_VERSION}; "
+                "resume it with the sac-jax version that wrote it"
+            )
+        mismatch = describe_mismatch(record.get("specs", []), _specs(like))
+        if mismatch:
+            raise CheckpointError(f"checkpoint {path} does not fit this run: {mismatch}")
+        leaves, treedef = jax.tree.flatten(like)
+        abstract = {
+            _name(i): jax.ShapeDtypeStruct(leaf.shape, leaf.dtype)
+            for i, leaf in enumerate(leaves)
+            if leaf.size
+        }
+        try:
+            arrays = self._manager.restore(
+                env_steps, args=ocp.args.Composite(arrays=ocp.args.StandardRestore(abstract))
+            ).arrays
+        except Exception as e:
+            reason = (str(e).splitlines() or [""])[0][:160]
+            raise CheckpointError(f"checkpoint {path} is unreadable ({type(e).__name__}: {reason})") from None
+        restored = [
+            arrays[_name(i)] if leaf.size else jnp.zeros(leaf.shape, leaf.dtype)
+            for i, leaf in enumerate(leaves)
+        ]
+        return jax.tree.unflatten(treedef, restored), record
+
+    def move_aside(self, env_steps: int) -> str:
+        """Renames checkpoint `env_steps` so that it is no longer listed; returns its new path."""
+        source = os.path.join(self.directory, str(env_steps))
+        target = os.path.join(self.directory, f"unreadable-{env_steps}")
+        os.replace(source, target)
+        self._manager.reload()
+        return target
+
+    def close(self) -> None:
+        self._manager.close()

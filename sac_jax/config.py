@@ -82,6 +82,11 @@ class TrainConfig:
     """Environment steps between evaluations (and rows of progress.csv)."""
     eval_episodes: int = 10
     """Deterministic-policy episodes per evaluation, run on separate environments."""
+    checkpoint_every: int = 100_000
+    """Environment steps between full-state checkpoints, rounded up to whole chunks (eval_every);
+    one is also written at the end and when the run is interrupted."""
+    keep_checkpoints: int = 2
+    """Checkpoints kept in the run directory; older ones are deleted once a newer one is complete."""
     output_dir: str | None = None
     """Run directory; default runs/<env>-<timestamp>. It must not exist yet."""
     sac: SACConfig = dataclasses.field(default_factory=SACConfig)

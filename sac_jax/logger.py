@@ -1,4 +1,10 @@
-"""Writes a run's progress: progress.csv (one row per evaluation and seed) and TensorBoard events."""
+"""Writes a run's progress: progress.csv (one row per evaluation and seed), system.csv (memory per
+chunk) and TensorBoard events.
+
+A resumed run keeps exactly the rows its checkpoint counted and drops any written after it; its
+TensorBoard writer starts with a purge step, so TensorBoard discards the old events from that step on.
+The curves continue without a gap or a repeat.
+"""
 
 from __future__ import annotations
 
@@ -24,15 +30,79 @@ FIELDS = (
 )
 
 
+SYSTEM_FIELDS = ("env_steps", "wall_time", "device_bytes_in_use", "device_peak_bytes", "host_rss_bytes")
+
+
+def keep_rows(path: str, rows: int) -> None:
+    """Cuts a CSV file back to its header and first `rows` rows, atomically."""
+    with open(path, newline="") as f:
+        lines = f.readlines()
+    if len(lines) < rows + 1:
+        raise ValueError(f"{path} has {len(lines) - 1} rows, expected at least {rows}")
+    tmp = path + ".tmp"
+    with open(tmp, "w", newline="") as f:
+        f.writelines(lines[: rows + 1])
+    os.replace(tmp, path)
+
+
+class _Csv:
+    def __init__(self, path: str, fields: tuple[str, ...], keep: int | None):
+        if keep is None:
+            self._file = open(path, "w", newline="")
+            self._writer = csv.DictWriter(self._file, fieldnames=fields)
+            self._writer.writeheader()
+        else:
+            keep_rows(path, keep)
+            self._file = open(path, "a", newline="")
+            self._writer = csv.DictWriter(self._file, fieldnames=fields)
+        self.rows = keep or 0
+
+    def write(self, row: dict) -> None:
+        self._writer.writerow(row)
+        self.rows += 1
+
+    def flush(self) -> None:
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+
 class RunLogger:
-    def __init__(self, run_dir: str, seeds: list[int]):
+    """`resume=(progress_rows, system_rows, env_steps)` continues the files of a resumed run."""
+
+    def __init__(self, run_dir: str, seeds: list[int], resume: tuple[int, int, int] | None = None):
         from tensorboardX import SummaryWriter
 
         self.seeds = seeds
-        self._csv_file = open(os.path.join(run_dir, "progress.csv"), "w", newline="")
-        self._csv = csv.DictWriter(self._csv_file, fieldnames=FIELDS)
-        self._csv.writeheader()
-        self._tb = SummaryWriter(os.path.join(run_dir, "tensorboard"))
+        progress_rows, system_rows, purge_step = resume if resume else (None, None, None)
+        self._progress = _Csv(os.path.join(run_dir, "progress.csv"), FIELDS, progress_rows)
+        self._system = _Csv(os.path.join(run_dir, "system.csv"), SYSTEM_FIELDS, system_rows)
+        # Events at steps >= purge_step in earlier files are discarded by TensorBoard. The suffix keeps
+        # a resumed run started within the same second from reusing the earlier file's name.
+        self._tb = SummaryWriter(
+            os.path.join(run_dir, "tensorboard"),
+            purge_step=None if purge_step is None else purge_step + 1,
+            filename_suffix=f".{os.getpid()}",
+        )
+
+    @property
+    def rows(self) -> tuple[int, int]:
+        """Rows written to progress.csv and system.csv, for the checkpoint record."""
+        return self._progress.rows, self._system.rows
+
+    def log_system(self, env_steps: int, wall_time: float, usage: dict) -> None:
+        self._system.write({"env_steps": env_steps, "wall_time": round(wall_time, 3), **usage})
+        for name, value in usage.items():
+            if value != "":
+                self._tb.add_scalar(f"system/{name}", value, env_steps)
+        self.flush()
+
+    def flush(self) -> None:
+        """Puts every row and event on disk; called before each checkpoint, which counts them."""
+        self._progress.flush()
+        self._system.flush()
+        self._tb.flush()
 
     def log(
         self,
@@ -56,13 +126,13 @@ class RunLogger:
             }
             for name in ("critic_loss", "actor_loss", "alpha", "entropy", "q_mean"):
                 row[name] = float(metrics[name][i]) if name in metrics else ""
-            self._csv.writerow(row)
+            self._progress.write(row)
             for name, value in row.items():
                 if name not in ("env_steps", "seed") and value != "":
                     self._tb.add_scalar(f"seed_{seed}/{name}", value, env_steps)
-        self._csv_file.flush()
-        self._tb.flush()
+        self.flush()
 
     def close(self) -> None:
-        self._csv_file.close()
+        self._progress.close()
+        self._system.close()
         self._tb.close()

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State
 
 from envs import wrappers
-from sac_jax import normalizer, replay
+from sac_jax import guard, normalizer, replay
 from sac_jax.agent import Agent, SACState, make_agent
 from sac_jax.config import TrainConfig
 from sac_jax.replay import ReplayState, Transition
@@ -66,14 +66,18 @@ class Trainer(NamedTuple):
     schedule: Schedule
     init: Callable[[jax.Array], Carry]  # (num_seeds, 2) keys -> carry
     prefill: Callable[[Carry], Carry]
-    train_chunk: Callable[[Carry], tuple[Carry, dict]]  # metrics averaged over the chunk
+    # Metrics averaged over the chunk, plus guard.FIRST_NONFINITE_* entries (see sac_jax.guard).
+    train_chunk: Callable[[Carry], tuple[Carry, dict]]
     evaluate: Callable[[Carry, jax.Array], EvalResult]  # (num_seeds, 2) keys
     obs_size: int
     action_size: int
 
 
-def make_trainer(config: TrainConfig, env: Env) -> Trainer:
-    """Builds the compiled pieces of a run of `config` on the unbatched environment `env`."""
+def make_trainer(config: TrainConfig, env: Env, check_finite: bool = True) -> Trainer:
+    """Builds the compiled pieces of a run of `config` on the unbatched environment `env`.
+
+    `check_finite=False` drops the divergence guard (sac_jax.guard), to measure what it costs.
+    """
     sac = config.sac
     episode_env = wrap_for_training(env, config)
     train_env = wrappers.AutoReset(episode_env)
@@ -123,7 +127,7 @@ def make_trainer(config: TrainConfig, env: Env) -> Trainer:
     def prefill_one(carry: Carry) -> Carry:
         return jax.lax.fori_loop(0, schedule.prefill_steps, lambda _, c: collect(c), carry)
 
-    def train_step(carry: Carry, _) -> tuple[Carry, dict]:
+    def train_step(carry: Carry, _) -> tuple[Carry, tuple[dict, jax.Array, jax.Array]]:
         carry = collect(carry)
         key, key_sample, key_update = jax.random.split(carry.key, 3)
         # One draw of indices for all k updates of this step, then a scan over them.
@@ -134,11 +138,15 @@ def make_trainer(config: TrainConfig, env: Env) -> Trainer:
             return agent.update(sac_state, batch, update_key)
 
         sac_state, metrics = jax.lax.scan(update_step, carry.sac, (batches, jax.random.split(key_update, k)))
-        return carry._replace(sac=sac_state, key=key), jax.tree.map(jnp.mean, metrics)
+        bad = guard.nonfinite_flags(metrics) if check_finite else None
+        return carry._replace(sac=sac_state, key=key), (jax.tree.map(jnp.mean, metrics), bad, carry.env_steps)
 
     def train_chunk_one(carry: Carry) -> tuple[Carry, dict]:
-        carry, metrics = jax.lax.scan(train_step, carry, None, length=schedule.chunk_steps)
-        return carry, jax.tree.map(jnp.mean, metrics)
+        carry, (metrics, bad, steps) = jax.lax.scan(train_step, carry, None, length=schedule.chunk_steps)
+        metrics = jax.tree.map(jnp.mean, metrics)
+        if check_finite:
+            metrics.update(guard.first_nonfinite_steps(bad, steps, carry.sac, carry.env_steps))
+        return carry, metrics
 
     def evaluate_one(carry: Carry, key: jax.Array) -> EvalResult:
         state = jax.vmap(episode_env.reset)(jax.random.split(key, config.eval_episodes))
@@ -171,5 +179,8 @@ def make_trainer(config: TrainConfig, env: Env) -> Trainer:
 
 
 def seed_keys(seed: int, num_seeds: int) -> jax.Array:
-    """(num_seeds, 2) keys: agent i is seeded with seed + i, so any agent can be rerun alone."""
-    return jnp.stack([jax.random.PRNGKey(seed + i) for i in range(num_seeds)])
+    """(num_seeds, 2) keys: agent i is seeded with seed + i, so any agent can be rerun alone.
+
+    Equal to stacking PRNGKey(seed + i) for seeds below 2**31 (validation keeps them there).
+    """
+    return jax.vmap(jax.random.PRNGKey)(seed + jnp.arange(num_seeds, dtype=jnp.int32))

@@ -1,15 +1,26 @@
-"""Runs a whole training job from a TrainConfig: the Python side between compiled chunks.
+"""Runs a whole training job: the Python side between compiled chunks.
 
-Writes the run directory (config.json, progress.csv, TensorBoard events, curve.png, final state),
-shows live progress and returns the evaluation history.
+`start(config)` begins a run in a new directory; `resume(run_dir)` continues one from its last
+complete checkpoint, and the continuation is the same computation as the uninterrupted run. A run
+directory holds config.json, progress.csv, system.csv, TensorBoard events, curve.png and
+checkpoints/ (see sac_jax.checkpoint).
+
+SIGINT and SIGTERM let the current chunk finish, write a checkpoint and return; a second one stops
+at once, keeping the last complete checkpoint. Non-finite training values stop the run without
+checkpointing the bad state (sac_jax.guard).
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import datetime
 import json
+import math
 import os
+import signal
 import time
+from collections.abc import Callable, Iterator
 from typing import NamedTuple
 
 import jax
@@ -18,12 +29,16 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 import envs
-from sac_jax import checkpoint, replay
-from sac_jax.config import TrainConfig, to_dict
+from sac_jax import guard, replay, resources
+from sac_jax.checkpoint import CheckpointError, CheckpointStore
+from sac_jax.config import TrainConfig, from_dict, to_dict
 from sac_jax.logger import RunLogger
-from sac_jax.loop import Carry, make_trainer, seed_keys
-from sac_jax.plotting import plot_curves
-from sac_jax.validation import ConfigError, validate
+from sac_jax.loop import Carry, Trainer, make_trainer, seed_keys
+from sac_jax.plotting import plot_curves, read_curve
+from sac_jax.validation import ConfigError, check_new_dir, validate
+
+# Fields that a resumed run may change: they set where the run ends, not what it computes.
+RESUMABLE_CHANGES = ("total_steps",)
 
 
 class RunResult(NamedTuple):
@@ -31,6 +46,15 @@ class RunResult(NamedTuple):
     env_steps: list[int]
     eval_returns: np.ndarray  # (evaluations, num_seeds) mean return per seed
     carry: Carry
+    stopped_by: str | None  # name of the signal that interrupted the run, None if it completed
+
+
+class DivergedError(guard.DivergenceError):
+    """Raised by start/resume after the guard fired; the message says what to do next."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """A second SIGINT/SIGTERM stopped the run at once; the message says what is kept."""
 
 
 def default_run_dir(config: TrainConfig) -> str:
@@ -38,71 +62,319 @@ def default_run_dir(config: TrainConfig) -> str:
     return os.path.join("runs", f"{config.env}-{stamp}")
 
 
-def _prepare_run_dir(path: str) -> None:
-    parent = os.path.dirname(os.path.abspath(path))
+def resume_command(run_dir: str) -> str:
+    return f"python train.py --resume {run_dir}"
+
+
+class _StopRequest:
+    """Set by SIGINT/SIGTERM; a second signal raises KeyboardInterrupt at once."""
+
+    def __init__(self):
+        self.signal_name: str | None = None
+
+    def __call__(self, signum, frame) -> None:
+        if self.signal_name is not None:
+            raise KeyboardInterrupt
+        self.signal_name = signal.Signals(signum).name
+
+
+@contextlib.contextmanager
+def _stop_on_signals() -> Iterator[_StopRequest]:
+    request = _StopRequest()
     try:
-        os.makedirs(parent, exist_ok=True)
-        os.mkdir(path)
-    except FileExistsError:
-        raise ConfigError(f"--output-dir {path} already exists; choose a new directory") from None
-    except OSError as e:
-        raise ConfigError(
-            f"--output-dir {path} cannot be created ({e.strerror}); choose a writable path"
-        ) from None
+        previous = {s: signal.signal(s, request) for s in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:  # not the main thread: leave signals alone
+        yield request
+        return
+    try:
+        yield request
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
-def run(config: TrainConfig, console: Console | None = None) -> RunResult:
+class _Job(NamedTuple):
+    config: TrainConfig
+    trainer: Trainer
+    carry_shapes: Carry
+
+
+def _build(config: TrainConfig) -> _Job:
+    """Environment and compiled-function builders, and the memory check; compiles nothing."""
+    env = envs.make(config.env)
+    trainer = make_trainer(config, env)
+    shapes = jax.eval_shape(trainer.init, seed_keys(config.seed, config.num_seeds))
+    example = replay.transition_spec(trainer.obs_size, trainer.action_size)
+    resources.check_fits(config, shapes, replay.nbytes(1, example))
+    return _Job(config, trainer, shapes)
+
+
+def _write_json_atomically(path: str, data: dict) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(data, f, indent=2)
+    os.replace(tmp, path)
+
+
+def start(
+    config: TrainConfig, console: Console | None = None, should_stop: Callable[[int], bool] | None = None
+) -> RunResult:
+    """Trains `config` from scratch in a new run directory. `should_stop(chunk)` is for tests."""
     console = console or Console(stderr=True)
     validate(config)
     run_dir = config.output_dir or default_run_dir(config)
-    env = envs.make(config.env)
-    trainer = make_trainer(config, env)
-    schedule = trainer.schedule
-    example = replay.transition_spec(trainer.obs_size, trainer.action_size)
-    buffer_gib = replay.nbytes(config.buffer_size, example) * config.num_seeds / 2**30
-    _prepare_run_dir(run_dir)
-    with open(os.path.join(run_dir, "config.json"), "w") as f:
-        json.dump(to_dict(config), f, indent=2)
+    check_new_dir(run_dir)
+    job = _build(config)
+    try:
+        os.makedirs(run_dir)
+    except OSError as e:
+        raise ConfigError(
+            f"--output-dir {run_dir} cannot be created ({e.strerror}); choose a writable path"
+        ) from None
+    _write_json_atomically(os.path.join(run_dir, "config.json"), to_dict(config))
+    return _train(job, run_dir, None, console, should_stop)
 
+
+def load_config(run_dir: str) -> TrainConfig:
+    """The config.json of a run directory, with one-line errors for a missing or damaged one."""
+    if not os.path.isdir(run_dir):
+        raise ConfigError(f"--resume {run_dir}: no such directory; pass the directory of an earlier run")
+    path = os.path.join(run_dir, "config.json")
+    try:
+        with open(path) as f:
+            data = json.load(f)
+        return from_dict(data)
+    except FileNotFoundError:
+        raise ConfigError(
+            f"--resume {run_dir}: no config.json there; it is not a sac-jax run directory"
+        ) from None
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise ConfigError(
+            f"--resume {run_dir}: config.json is not valid JSON; restore it from a backup"
+        ) from None
+    except (TypeError, AttributeError) as e:
+        raise ConfigError(f"--resume {run_dir}: config.json does not match this sac-jax ({e})") from None
+
+
+def _config_differences(saved: dict, current: dict, prefix: str = "") -> list[str]:
+    out = []
+    for name in sorted(set(saved) | set(current)):
+        a, b = saved.get(name), current.get(name)
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += _config_differences(a, b, prefix + name + ".")
+        elif a != b and name not in RESUMABLE_CHANGES and name != "output_dir":
+            out.append(f"{prefix}{name} is {a!r} in the checkpoint, {b!r} in config.json")
+    return out
+
+
+class LoadedRun(NamedTuple):
+    config: TrainConfig
+    trainer: Trainer
+    carry: Carry  # every array of the loop state, each with a leading seed axis
+    record: dict  # the checkpoint's record: env_steps, chunk, wall_time, config, ...
+
+
+def load_run(run_dir: str, total_steps: int | None = None, console: Console | None = None) -> LoadedRun:
+    """The last complete checkpoint of a run directory, checked against its config.json."""
+    console = console or Console(stderr=True)
+    config = load_config(run_dir)
+    if total_steps is not None:
+        config = dataclasses.replace(config, total_steps=total_steps)
+    validate(dataclasses.replace(config, output_dir=None))
+    store = CheckpointStore(run_dir, keep=config.keep_checkpoints, create=False)
+    try:
+        steps = store.steps()
+        if not steps:
+            raise CheckpointError(f"--resume {run_dir}: no complete checkpoint yet; start a new run instead")
+        job = _build(config)
+        carry, record = _restore_latest(store, steps, job.carry_shapes, console)
+    finally:
+        store.close()
+    # Compared as JSON sees them: tuples come back from a checkpoint record as lists.
+    differences = _config_differences(record.get("config", {}), json.loads(json.dumps(to_dict(config))))
+    if differences:
+        raise CheckpointError(f"--resume {run_dir}: {'; '.join(differences[:3])}; restore config.json")
+    return LoadedRun(config, job.trainer, carry, record)
+
+
+def resume(
+    run_dir: str,
+    total_steps: int | None = None,
+    console: Console | None = None,
+    should_stop: Callable[[int], bool] | None = None,
+) -> RunResult:
+    """Continues the run in `run_dir` from its last complete checkpoint (optionally for longer)."""
+    console = console or Console(stderr=True)
+    loaded = load_run(run_dir, total_steps, console)
+    config, record = loaded.config, loaded.record
+    if record["chunk"] >= loaded.trainer.schedule.num_chunks:
+        raise ConfigError(
+            f"--resume {run_dir}: the run is complete at {record['env_steps']:,} env steps; "
+            f"pass --total-steps above {config.total_steps:,} to train longer"
+        )
+    if total_steps is not None:
+        _write_json_atomically(os.path.join(run_dir, "config.json"), to_dict(config))
+    job = _Job(config, loaded.trainer, jax.eval_shape(lambda: loaded.carry))
+    return _train(job, run_dir, (loaded.carry, record), console, should_stop)
+
+
+def _restore_latest(store: CheckpointStore, steps: list[int], shapes: Carry, console: Console):
+    """The newest checkpoint that reads back. An unreadable one is moved aside (kept for
+    inspection, out of the way of the checkpoint that will replace it) and the previous one tried."""
+    for step in reversed(steps):
+        try:
+            return store.restore(step, shapes)
+        except CheckpointError as e:
+            if "unreadable" not in str(e) or step == steps[0]:
+                raise
+            aside = store.move_aside(step)
+            console.print(f"[yellow]warning:[/] {e}; moved to {aside}; trying the previous checkpoint")
+    raise AssertionError("unreachable")
+
+
+def _train(
+    job: _Job,
+    run_dir: str,
+    restored: tuple[Carry, dict] | None,
+    console: Console,
+    should_stop: Callable[[int], bool] | None,
+) -> RunResult:
+    config, trainer = job.config, job.trainer
+    schedule = trainer.schedule
+    seeds = [config.seed + i for i in range(config.num_seeds)]
+    eval_key = jax.random.PRNGKey(config.seed + 1_000_003)
+    chunk_env_steps = schedule.chunk_steps * config.num_envs
+    checkpoint_chunks = max(1, math.ceil(config.checkpoint_every / chunk_env_steps))
+    buffer_gib = config.num_seeds * resources.tree_bytes(job.carry_shapes.buffer) / 2**30
     console.print(
         f"[bold]{config.env}[/]: obs {trainer.obs_size}, actions {trainer.action_size}, "
         f"{config.num_seeds} seed(s) x {config.num_envs} envs, replay {config.buffer_size:,} "
         f"transitions = {buffer_gib:.3f} GiB on {jax.devices()[0].platform}; run dir {run_dir}"
     )
-    seeds = [config.seed + i for i in range(config.num_seeds)]
-    logger = RunLogger(run_dir, seeds)
-    eval_key = jax.random.PRNGKey(config.seed + 1_000_003)
 
-    start = time.perf_counter()
-    carry = trainer.prefill(trainer.init(seed_keys(config.seed, config.num_seeds)))
-    jax.block_until_ready(carry)
+    if restored is None:
+        first_chunk, wall_offset = 0, 0.0
+        logger = RunLogger(run_dir, seeds)
+    else:
+        carry, record = restored
+        first_chunk, wall_offset = record["chunk"], record["wall_time"]
+        logger = RunLogger(run_dir, seeds, resume=(*record["rows"], record["env_steps"]))
+        console.print(f"resuming from the checkpoint at {record['env_steps']:,} env steps")
+    start_time = time.perf_counter()
 
-    history_steps: list[int] = []
-    history_returns: list[np.ndarray] = []
+    def elapsed() -> float:
+        return wall_offset + time.perf_counter() - start_time
 
     def evaluate(chunk: int, metrics: dict, steps_per_sec: float) -> float:
         keys = jax.random.split(jax.random.fold_in(eval_key, chunk), config.num_seeds)
         result = jax.device_get(trainer.evaluate(carry, keys))
         env_steps = schedule.env_steps_after(chunk, config.num_envs)
-        logger.log(
-            env_steps,
-            time.perf_counter() - start,
-            result.episode_return,
-            result.episode_length,
-            metrics,
-            steps_per_sec,
-        )
-        history_steps.append(env_steps)
-        history_returns.append(result.episode_return.mean(axis=1))
+        logger.log(env_steps, elapsed(), result.episode_return, result.episode_length, metrics, steps_per_sec)
+        logger.log_system(env_steps, elapsed(), resources.usage())
         return float(result.episode_return.mean())
 
-    last_return = evaluate(0, {}, 0.0)
-    console.print(
-        f"warm-up of {schedule.env_steps_after(0, config.num_envs):,} steps and compile: "
-        f"{time.perf_counter() - start:.1f} s; return {last_return:.1f}"
-    )
-    total = schedule.env_steps_after(schedule.num_chunks, config.num_envs)
-    progress = Progress(
+    store = CheckpointStore(run_dir, keep=config.keep_checkpoints)
+    saved_chunk = first_chunk if restored is not None else None
+
+    def save(chunk: int) -> None:
+        nonlocal saved_chunk
+        logger.flush()
+        env_steps = schedule.env_steps_after(chunk, config.num_envs)
+        record = dict(
+            config=to_dict(config),
+            chunk=chunk,
+            env_steps=env_steps,
+            wall_time=elapsed(),
+            rows=list(logger.rows),
+        )
+        store.save(env_steps, carry, record)
+        saved_chunk = chunk
+
+    try:
+        with _stop_on_signals() as stop_request, contextlib.ExitStack() as cleanup:
+            cleanup.callback(store.close)
+            cleanup.callback(logger.close)
+            if restored is None:
+                carry = trainer.prefill(trainer.init(seed_keys(config.seed, config.num_seeds)))
+                last_return = evaluate(0, {}, 0.0)
+                console.print(
+                    f"warm-up of {schedule.env_steps_after(0, config.num_envs):,} steps and compile: "
+                    f"{elapsed():.1f} s; return {last_return:.1f}"
+                )
+            else:
+                last_return = float("nan")
+            chunk = first_chunk
+            try:
+                with _progress(console) as progress:
+                    task = progress.add_task(
+                        config.env,
+                        total=schedule.env_steps_after(schedule.num_chunks, config.num_envs),
+                        completed=schedule.env_steps_after(chunk, config.num_envs),
+                        rate=0.0,
+                        last=last_return,
+                    )
+                    while chunk < schedule.num_chunks and not stop_request.signal_name:
+                        if should_stop is not None and should_stop(chunk):
+                            stop_request.signal_name = "request"
+                            break
+                        t0 = time.perf_counter()
+                        new_carry, metrics = trainer.train_chunk(carry)
+                        metrics = jax.device_get(metrics)
+                        carry = new_carry
+                        guard.check(metrics, seeds)
+                        chunk += 1
+                        rate = chunk_env_steps / (time.perf_counter() - t0)
+                        last_return = evaluate(chunk, metrics, rate)
+                        if chunk % checkpoint_chunks == 0 or chunk == schedule.num_chunks:
+                            save(chunk)
+                        steps = schedule.env_steps_after(chunk, config.num_envs)
+                        progress.update(task, completed=steps, rate=rate, last=last_return)
+                        progress.console.print(
+                            f"steps {steps:>10,}  return {last_return:10.1f}  "
+                            f"critic {float(np.mean(metrics['critic_loss'])):.3g}  "
+                            f"alpha {float(np.mean(metrics['alpha'])):.3g}  {rate:,.0f} steps/s"
+                        )
+                if saved_chunk != chunk:
+                    save(chunk)
+            except guard.DivergenceError as e:
+                if saved_chunk is None:
+                    kept = "no checkpoint had been written yet"
+                else:
+                    kept_steps = schedule.env_steps_after(saved_chunk, config.num_envs)
+                    kept = f"the last good checkpoint ({kept_steps:,} env steps) is kept"
+                raise DivergedError(
+                    f"{e}; the run stopped and {kept} in {run_dir}; lower the learning rates or "
+                    "--reward-scale, or start again with another seed"
+                ) from None
+            finally:
+                logger.flush()
+                plot_curves(
+                    [(config.env, os.path.join(run_dir, "progress.csv"))],
+                    os.path.join(run_dir, "curve.png"),
+                    title=config.env,
+                )
+
+    except KeyboardInterrupt:
+        if saved_chunk is None:
+            raise Interrupted("interrupted again before the first checkpoint; nothing to resume") from None
+        raise Interrupted(
+            f"interrupted again; the last complete checkpoint is kept; resume with: {resume_command(run_dir)}"
+        ) from None
+
+    steps_done = schedule.env_steps_after(chunk, config.num_envs)
+    if stop_request.signal_name:
+        console.print(
+            f"stopped ({stop_request.signal_name}) at {steps_done:,} env steps; checkpoint written. "
+            f"Resume with: {resume_command(run_dir)}"
+        )
+    else:
+        console.print(f"done: {steps_done:,} env steps in {elapsed():.1f} s; results in {run_dir}")
+    history_steps, returns = read_curve(os.path.join(run_dir, "progress.csv"))
+    return RunResult(run_dir, [int(s) for s in history_steps], returns.T, carry, stop_request.signal_name)
+
+
+def _progress(console: Console) -> Progress:
+    return Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         TextColumn("{task.completed:,.0f}/{task.total:,.0f} steps"),
@@ -113,28 +385,3 @@ def run(config: TrainConfig, console: Console | None = None) -> RunResult:
         TimeRemainingColumn(),
         console=console,
     )
-    with progress:
-        task = progress.add_task(
-            config.env, total=total, completed=history_steps[-1], rate=0.0, last=last_return
-        )
-        for chunk in range(1, schedule.num_chunks + 1):
-            t0 = time.perf_counter()
-            carry, metrics = trainer.train_chunk(carry)
-            metrics = jax.device_get(metrics)
-            rate = schedule.chunk_steps * config.num_envs / (time.perf_counter() - t0)
-            last_return = evaluate(chunk, metrics, rate)
-            progress.update(task, completed=history_steps[-1], rate=rate, last=last_return)
-            progress.console.print(
-                f"steps {history_steps[-1]:>10,}  return {last_return:10.1f}  "
-                f"critic {float(np.mean(metrics['critic_loss'])):.3g}  "
-                f"alpha {float(np.mean(metrics['alpha'])):.3g}  {rate:,.0f} steps/s"
-            )
-    logger.close()
-    plot_curves(
-        [(config.env, os.path.join(run_dir, "progress.csv"))],
-        os.path.join(run_dir, "curve.png"),
-        title=config.env,
-    )
-    checkpoint.save_final(os.path.join(run_dir, "final"), carry.sac)
-    console.print(f"done in {time.perf_counter() - start:.1f} s; results in {run_dir}")
-    return RunResult(run_dir, history_steps, np.stack(history_returns), carry)

@@ -40,8 +40,12 @@ def validate(config: TrainConfig) -> None:
         "episode_length",
         "eval_every",
         "eval_episodes",
+        "checkpoint_every",
+        "keep_checkpoints",
     ):
         _positive_int(name.replace("_", "-"), getattr(config, name))
+    if not isinstance(config.seed, int) or not 0 <= config.seed <= 2**31 - 1 - config.num_seeds:
+        raise ConfigError(f"--seed must be an integer in [0, 2**31 - num_seeds), got {config.seed!r}")
     for name in ("start_steps", "learning_starts"):
         value = getattr(config, name)
         if not isinstance(value, int) or value < 0:
@@ -76,6 +80,10 @@ def validate(config: TrainConfig) -> None:
             f"--batch-size {sac.batch_size} exceeds --buffer-size {config.buffer_size}; "
             "lower the batch or enlarge the buffer"
         )
+    if config.buffer_size + config.num_envs > 2**31 - 1:
+        raise ConfigError(
+            f"--buffer-size {config.buffer_size} is too large: replay indices are int32; use less than 2**31"
+        )
     if config.num_envs > config.buffer_size:
         raise ConfigError(f"--num-envs {config.num_envs} exceeds --buffer-size {config.buffer_size}")
     if config.learning_starts > config.total_steps:
@@ -83,8 +91,23 @@ def validate(config: TrainConfig) -> None:
             f"--learning-starts {config.learning_starts} exceeds --total-steps {config.total_steps}; "
             "lower the warm-up or train longer"
         )
-    if config.output_dir is not None and os.path.exists(config.output_dir):
+    if config.output_dir is not None:
+        check_new_dir(config.output_dir)
+
+
+def check_new_dir(path: str) -> None:
+    """A run directory must not exist yet and must be creatable: its nearest existing ancestor is a
+    writable directory."""
+    if os.path.lexists(path):
         raise ConfigError(
-            f"--output-dir {config.output_dir} already exists; choose a new directory "
-            "(nothing was overwritten)"
+            f"--output-dir {path} already exists; choose a new directory (nothing was overwritten)"
+        )
+    ancestor = os.path.dirname(os.path.abspath(path))
+    while not os.path.lexists(ancestor):
+        ancestor = os.path.dirname(ancestor)
+    if not os.path.isdir(ancestor):
+        raise ConfigError(f"--output-dir {path} cannot be created: {ancestor} is a file; choose another path")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise ConfigError(
+            f"--output-dir {path} cannot be created: {ancestor} is not writable; choose another path"
         )

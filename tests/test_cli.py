@@ -6,8 +6,6 @@ import os
 import subprocess
 import sys
 
-import pytest
-
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -36,7 +34,9 @@ def test_tiny_run_writes_every_file(tmp_path):
         str(run_dir),
     )
     assert result.returncode == 0, result.stderr
-    assert {"config.json", "progress.csv", "curve.png", "tensorboard", "final"} <= set(os.listdir(run_dir))
+    assert {"config.json", "progress.csv", "system.csv", "curve.png", "tensorboard", "checkpoints"} <= set(
+        os.listdir(run_dir)
+    )
     config = json.loads((run_dir / "config.json").read_text())
     assert (
         config["env"] == "pendulum"
@@ -54,17 +54,20 @@ def test_tiny_run_writes_every_file(tmp_path):
     assert rows[-1]["critic_loss"] != "" and float(rows[-1]["alpha"]) > 0
     assert any(name.startswith("events.out.tfevents") for name in os.listdir(run_dir / "tensorboard"))
     assert (run_dir / "curve.png").stat().st_size > 1000
-    assert (run_dir / "final" / "commit_success.txt").exists() or os.listdir(run_dir / "final")
+    assert os.listdir(run_dir / "checkpoints") == ["3000"]  # the default keeps every 100,000 steps
+    system = list(csv.DictReader(open(run_dir / "system.csv")))
+    assert [int(r["env_steps"]) for r in system] == [1000, 2000, 3000] and int(
+        system[-1]["host_rss_bytes"]
+    ) > 0
 
 
-def test_saved_final_state_loads_back(tmp_path):
+def test_the_final_checkpoint_loads_back(tmp_path):
     import jax
     import numpy as np
+    from rich.console import Console
 
-    import envs
-    from sac_jax import checkpoint
-    from sac_jax.config import from_dict
-    from sac_jax.loop import make_trainer, seed_keys
+    from sac_jax import run
+    from sac_jax.loop import seed_keys
 
     run_dir = tmp_path / "run"
     assert (
@@ -73,12 +76,14 @@ def test_saved_final_state_loads_back(tmp_path):
         ).returncode
         == 0
     )
-    config = from_dict(json.loads((run_dir / "config.json").read_text()))
-    trainer = make_trainer(config, envs.make(config.env))
-    like = trainer.init(seed_keys(config.seed, config.num_seeds)).sac
-    restored = checkpoint.load_final(str(run_dir / "final"), like)
-    assert int(restored.step[0]) == 1000 * config.updates_per_step // config.num_envs
-    assert not np.allclose(jax.tree.leaves(restored.actor_params)[0], jax.tree.leaves(like.actor_params)[0])
+    loaded = run.load_run(str(run_dir), console=Console(quiet=True))
+    config = loaded.config
+    assert loaded.record["env_steps"] == 2000 and int(loaded.carry.env_steps[0]) == 2000
+    assert int(loaded.carry.sac.step[0]) == 1000 * config.updates_per_step // config.num_envs
+    initial = loaded.trainer.init(seed_keys(config.seed, config.num_seeds)).sac
+    assert not np.allclose(
+        jax.tree.leaves(loaded.carry.sac.actor_params)[0], jax.tree.leaves(initial.actor_params)[0]
+    )
 
 
 def check_user_error(result, *fragments):
@@ -94,24 +99,6 @@ def test_unknown_env_lists_the_known_ones(tmp_path):
     result = train("--env", "antt", "--output-dir", str(tmp_path / "never"))
     check_user_error(result, "unknown environment 'antt'", "halfcheetah")
     assert not (tmp_path / "never").exists()
-
-
-@pytest.mark.parametrize(
-    "flags, fragment",
-    [
-        (["--batch-size", "0"], "--batch-size"),
-        (["--discount", "1.5"], "--discount"),
-        (["--actor-lr", "nan"], "--actor-lr"),
-        (["--activation", "swishy"], "--activation"),
-        (["--optimizer", "sgdd"], "--optimizer"),
-        (["--batch-size", "512", "--buffer-size", "100"], "--batch-size"),
-        (["--learning-starts", "50000", "--total-steps", "1000"], "--learning-starts"),
-    ],
-)
-def test_invalid_config_is_refused_before_compiling(tmp_path, flags, fragment):
-    result = train("--env", "pendulum", "--output-dir", str(tmp_path / "run"), *flags)
-    check_user_error(result, fragment)
-    assert not (tmp_path / "run").exists()
 
 
 def test_existing_output_dir_is_never_overwritten(tmp_path):

@@ -1,0 +1,168 @@
+"""Every user mistake on train.py's command line: one line on stderr naming the field and a fix,
+exit status 2, no traceback, no file created or changed. Run in-process through `train.main` (the
+same code path as the command, without a new interpreter per case); test_cli checks a few of them
+as real processes."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+import runs
+from rich.console import Console
+
+import train
+from sac_jax import run
+
+
+def snapshot(path) -> dict:
+    out = {}
+    for root, dirs, files in os.walk(path):
+        for name in dirs + files:
+            full = os.path.join(root, name)
+            stat = os.stat(full)
+            out[os.path.relpath(full, path)] = (stat.st_size, stat.st_mtime_ns)
+    return out
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("finished") / "run"
+    run.start(runs.config(run_dir, total_steps=1500), console=Console(quiet=True))
+    return run_dir
+
+
+def _prepare(kind: str, tmp_path, finished_run) -> str:
+    """Creates what a case needs under tmp_path; returns the path its flags refer to as {dir}."""
+    if kind == "existing":
+        (tmp_path / "run").mkdir()
+        (tmp_path / "run" / "progress.csv").write_text("precious\n")
+        return str(tmp_path / "run")
+    if kind == "file-parent":
+        (tmp_path / "notes.txt").write_text("a file, not a directory\n")
+        return str(tmp_path / "notes.txt" / "run")
+    if kind == "empty-dir":
+        (tmp_path / "empty").mkdir()
+        return str(tmp_path / "empty")
+    if kind in ("corrupt-config", "unknown-field", "no-checkpoint", "finished"):
+        import shutil
+
+        target = tmp_path / "copy"
+        shutil.copytree(finished_run, target)
+        if kind == "corrupt-config":
+            (target / "config.json").write_text('{"env": "pendulum", "seed": ')
+        elif kind == "unknown-field":
+            data = json.loads((target / "config.json").read_text())
+            data["learning_rate_typo"] = 1.0
+            (target / "config.json").write_text(json.dumps(data))
+        elif kind == "no-checkpoint":
+            shutil.rmtree(target / "checkpoints")
+        return str(target)
+    return str(tmp_path / "new-run")
+
+
+PENDULUM = ["--env", "pendulum", "--output-dir", "{dir}"]
+
+# (case id, setup kind, argv, fragments the one line must contain)
+CASES = [
+    ("unknown env", "new", ["--env", "antt"], ["--env", "unknown environment 'antt'", "halfcheetah"]),
+    ("zero envs", "new", [*PENDULUM, "--num-envs", "0"], ["--num-envs", "positive integer"]),
+    ("negative total steps", "new", [*PENDULUM, "--total-steps", "-5"], ["--total-steps"]),
+    ("zero seeds", "new", [*PENDULUM, "--num-seeds", "0"], ["--num-seeds"]),
+    ("zero updates per step", "new", [*PENDULUM, "--updates-per-step", "0"], ["--updates-per-step"]),
+    ("zero batch", "new", [*PENDULUM, "--batch-size", "0"], ["--batch-size"]),
+    ("zero buffer", "new", [*PENDULUM, "--buffer-size", "0"], ["--buffer-size"]),
+    ("zero episode length", "new", [*PENDULUM, "--episode-length", "0"], ["--episode-length"]),
+    ("zero eval episodes", "new", [*PENDULUM, "--eval-episodes", "0"], ["--eval-episodes"]),
+    ("zero checkpoint interval", "new", [*PENDULUM, "--checkpoint-every", "0"], ["--checkpoint-every"]),
+    ("zero width", "new", [*PENDULUM, "--hidden-sizes", "256", "0"], ["--hidden-sizes"]),
+    ("negative start steps", "new", [*PENDULUM, "--start-steps", "-1"], ["--start-steps", ">= 0"]),
+    (
+        "batch larger than buffer",
+        "new",
+        [*PENDULUM, "--batch-size", "512", "--buffer-size", "100"],
+        ["--batch-size 512 exceeds --buffer-size 100", "lower the batch"],
+    ),
+    (
+        "warm-up longer than the run",
+        "new",
+        [*PENDULUM, "--learning-starts", "50000", "--total-steps", "1000"],
+        ["--learning-starts", "train longer"],
+    ),
+    ("nan learning rate", "new", [*PENDULUM, "--actor-lr", "nan"], ["--actor-lr", "finite number > 0"]),
+    ("negative learning rate", "new", [*PENDULUM, "--critic-lr", "-0.001"], ["--critic-lr"]),
+    ("discount above one", "new", [*PENDULUM, "--discount", "1.5"], ["--discount", "(0, 1]"]),
+    ("zero discount", "new", [*PENDULUM, "--discount", "0"], ["--discount"]),
+    ("tau above one", "new", [*PENDULUM, "--tau", "2"], ["--tau"]),
+    ("negative alpha", "new", [*PENDULUM, "--alpha", "-0.1"], ["--alpha"]),
+    ("unknown activation", "new", [*PENDULUM, "--activation", "swishy"], ["--activation 'swishy'", "selu"]),
+    ("unknown optimizer", "new", [*PENDULUM, "--optimizer", "sgdd"], ["--optimizer 'sgdd'", "amsgrad"]),
+    ("unknown init", "new", [*PENDULUM, "--init", "xavier"], ["--init 'xavier'", "flax"]),
+    ("unknown log-std mode", "new", [*PENDULUM, "--log-std-mode", "soft"], ["--log-std-mode"]),
+    (
+        "buffer beyond int32 indices",
+        "new",
+        [*PENDULUM, "--buffer-size", "3000000000"],
+        ["--buffer-size", "2**31"],
+    ),
+    ("negative seed", "new", [*PENDULUM, "--seed", "-3"], ["--seed"]),
+    ("not a number", "new", [*PENDULUM, "--num-envs", "ten"], ["--num-envs", "'ten'", "--help"]),
+    ("misspelt flag", "new", [*PENDULUM, "--nm-envs", "3"], ["--nm-envs", "did you mean --num-envs?"]),
+    ("existing output dir", "existing", PENDULUM, ["already exists", "choose a new directory"]),
+    ("output dir under a file", "file-parent", PENDULUM, ["cannot be created", "is a file"]),
+    (
+        "more seeds than fit in memory",
+        "new",
+        [*PENDULUM, "--num-seeds", "2000000", "--buffer-size", "1000"],
+        ["GiB", "free", "--num-seeds"],
+    ),
+    (
+        "buffer larger than memory",
+        "new",
+        [*PENDULUM, "--num-seeds", "64", "--buffer-size", "2000000000"],
+        ["GiB", "lower --buffer-size to at most"],
+    ),
+    ("resume a missing dir", "new", ["--resume", "{dir}"], ["--resume", "no such directory"]),
+    (
+        "resume a dir that is no run",
+        "empty-dir",
+        ["--resume", "{dir}"],
+        ["no config.json", "not a sac-jax run"],
+    ),
+    ("resume a corrupt config", "corrupt-config", ["--resume", "{dir}"], ["config.json is not valid JSON"]),
+    ("resume an unknown config field", "unknown-field", ["--resume", "{dir}"], ["learning_rate_typo"]),
+    ("resume without checkpoints", "no-checkpoint", ["--resume", "{dir}"], ["no checkpoints/ directory"]),
+    ("resume a finished run", "finished", ["--resume", "{dir}"], ["complete", "--total-steps above 1,500"]),
+    (
+        "resume with another flag",
+        "finished",
+        ["--resume", "{dir}", "--batch-size", "64"],
+        ["--batch-size cannot be combined with --resume", "only --total-steps"],
+    ),
+]
+
+
+@pytest.mark.parametrize("kind, argv, fragments", [c[1:] for c in CASES], ids=[c[0] for c in CASES])
+def test_bad_input_is_one_line_exit_2_and_changes_nothing(
+    kind, argv, fragments, tmp_path, finished_run, monkeypatch, capsys
+):
+    target = _prepare(kind, tmp_path, finished_run)
+    argv = [arg.replace("{dir}", target) for arg in argv]
+    monkeypatch.chdir(tmp_path)  # the default run directory would appear here
+    before, reference_before = snapshot(tmp_path), snapshot(finished_run)
+    with pytest.raises(SystemExit) as exit_info:
+        train.main(argv)
+    captured = capsys.readouterr()
+    assert exit_info.value.code == 2, captured.err
+    lines = [line for line in captured.err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), captured.err
+    assert "Traceback" not in captured.err + captured.out
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+    assert snapshot(tmp_path) == before
+    assert snapshot(finished_run) == reference_before
+
+
+def test_at_least_twenty_distinct_mistakes_are_covered():
+    assert len({case[0] for case in CASES}) == len(CASES) >= 20

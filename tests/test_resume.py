@@ -1,0 +1,209 @@
+"""Nothing lost: a run split by a stop, SIGTERM or kill -9 and resumed is the uninterrupted run.
+
+All on Pendulum (pure JAX, cheap to compile): 8 chunks of 500 env steps, a checkpoint after each.
+The reference run is computed once per module, in this process; the interrupted runs are compared
+with it bit for bit (final loop state: parameters, optimiser states, replay, env states, keys; and
+every progress.csv row except its two timing columns).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import runs
+from rich.console import Console
+
+from sac_jax import checkpoint, run
+
+QUIET = Console(stderr=True, quiet=True)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    result = run.start(runs.config(tmp_path_factory.mktemp("reference") / "run"), console=QUIET)
+    assert result.stopped_by is None
+    return result
+
+
+def test_a_run_split_in_two_is_the_uninterrupted_run(reference, tmp_path):
+    first = run.start(runs.config(tmp_path / "run"), console=QUIET, should_stop=lambda chunk: chunk == 3)
+    assert first.stopped_by == "request" and first.env_steps[-1] == 2500
+    assert checkpoint.CheckpointStore(tmp_path / "run", create=False).steps()[-1] == 2500
+    second = run.resume(str(tmp_path / "run"), console=QUIET)
+    runs.assert_trees_equal(second.carry, reference.carry)
+    assert runs.progress_rows(tmp_path / "run") == runs.progress_rows(reference.run_dir)
+    assert second.env_steps == reference.env_steps
+
+
+def test_rows_written_after_the_last_checkpoint_are_replaced_not_repeated(reference, tmp_path):
+    run_dir = tmp_path / "run"
+    run.start(runs.config(run_dir), console=QUIET, should_stop=lambda chunk: chunk == 4)
+    # As if killed after logging chunk 4 but before its checkpoint was complete.
+    shutil.rmtree(run_dir / "checkpoints" / "3000")
+    assert len(runs.progress_rows(run_dir)) == 5
+    run.resume(str(run_dir), console=QUIET)
+    assert runs.progress_rows(run_dir) == runs.progress_rows(reference.run_dir)
+    scalars = runs.tensorboard_scalars(run_dir)
+    expected = runs.tensorboard_scalars(reference.run_dir)
+    tag = "seed_0/eval_return_mean"
+    assert [s for s, _ in scalars[tag]] == list(range(1000, 5001, 500))  # no gap, no repeat
+    assert scalars[tag] == expected[tag]
+    assert [s for s, _ in scalars["system/host_rss_bytes"]] == list(range(1000, 5001, 500))
+
+
+def test_resume_can_extend_a_finished_run(reference, tmp_path):
+    short = run.start(runs.config(tmp_path / "run", total_steps=3000), console=QUIET)
+    assert short.env_steps[-1] == 3000
+    longer = run.resume(str(tmp_path / "run"), total_steps=5000, console=QUIET)
+    runs.assert_trees_equal(longer.carry, reference.carry)
+    assert runs.progress_rows(tmp_path / "run") == runs.progress_rows(reference.run_dir)
+
+
+def test_a_checkpoint_cut_off_mid_write_is_never_read(reference, tmp_path):
+    run_dir = tmp_path / "run"
+    run.start(runs.config(run_dir), console=QUIET, should_stop=lambda chunk: chunk == 3)
+    # What an interrupted orbax write leaves: a temporary directory, here with truncated files.
+    partial = run_dir / "checkpoints" / "3000.orbax-checkpoint-tmp-1765650000000000"
+    shutil.copytree(run_dir / "checkpoints" / "2500", partial)
+    for root, _, files in os.walk(partial):
+        for name in files:
+            with open(os.path.join(root, name), "r+b") as f:
+                f.truncate(os.path.getsize(os.path.join(root, name)) // 2)
+    assert checkpoint.CheckpointStore(run_dir, create=False).steps()[-1] == 2500
+    resumed = run.resume(str(run_dir), console=QUIET)
+    runs.assert_trees_equal(resumed.carry, reference.carry)
+
+
+def test_an_unreadable_latest_checkpoint_falls_back_to_the_previous_one(reference, tmp_path):
+    run_dir = tmp_path / "run"
+    run.start(runs.config(run_dir), console=QUIET, should_stop=lambda chunk: chunk == 3)
+    arrays = run_dir / "checkpoints" / "2500" / "arrays"
+    for root, _, files in os.walk(arrays):
+        for name in files:
+            if not name.startswith("_"):
+                os.remove(os.path.join(root, name))
+    resumed = run.resume(str(run_dir), console=QUIET)
+    runs.assert_trees_equal(resumed.carry, reference.carry)
+    assert runs.progress_rows(run_dir) == runs.progress_rows(reference.run_dir)
+
+
+def test_a_checkpoint_of_another_config_is_refused_naming_the_difference(tmp_path, monkeypatch):
+    run_dir = tmp_path / "run"
+    run.start(runs.config(run_dir), console=QUIET, should_stop=lambda chunk: chunk == 1)
+    config_json = run_dir / "config.json"
+    config_json.write_text(config_json.read_text().replace('"batch_size": 128', '"batch_size": 64'))
+    with pytest.raises(run.ConfigError, match=r"sac.batch_size is 128 in the checkpoint, 64 in config.json"):
+        run.resume(str(run_dir), console=QUIET)
+
+    config_json.write_text(config_json.read_text().replace('"batch_size": 64', '"batch_size": 128'))
+    monkeypatch.setattr(checkpoint, "FORMAT_VERSION", 2)
+    with pytest.raises(run.ConfigError, match="format version 1, this sac-jax reads 2"):
+        run.resume(str(run_dir), console=QUIET)
+
+
+def test_a_checkpoint_that_does_not_fit_the_networks_names_the_leaf(tmp_path):
+    import jax
+
+    import envs
+    from sac_jax.loop import make_trainer, seed_keys
+
+    run_dir = tmp_path / "run"
+    run.start(runs.config(run_dir), console=QUIET, should_stop=lambda chunk: chunk == 1)
+    other = runs.config(run_dir)
+    other = dataclasses.replace(other, sac=dataclasses.replace(other.sac, hidden_sizes=(32, 32)))
+    trainer = make_trainer(other, envs.make("pendulum"))
+    like = jax.eval_shape(trainer.init, seed_keys(0, 1))
+    store = checkpoint.CheckpointStore(run_dir, create=False)
+    with pytest.raises(
+        checkpoint.CheckpointError,
+        match=r"actor_params.*float32\[1, 64\] in the checkpoint, float32\[1, 32\] now",
+    ):
+        store.restore(store.steps()[-1], like)
+
+
+def _train_process(*args):
+    return subprocess.Popen(
+        [sys.executable, os.path.join(runs.ROOT, "train.py"), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+def _wait_for_checkpoint(run_dir, process, after=0, timeout=300):
+    """Waits until the run has a complete checkpoint beyond env step `after`."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if os.path.isdir(run_dir / "checkpoints") and checkpoint_steps(run_dir)[-1:] > [after]:
+            return
+        if process.poll() is not None:
+            raise AssertionError(f"train.py ended early: {process.stdout.read()}")
+        time.sleep(0.05)
+    raise AssertionError("no checkpoint appeared")
+
+
+def checkpoint_steps(run_dir) -> list[int]:
+    return sorted(int(name) for name in os.listdir(run_dir / "checkpoints") if name.isdigit())
+
+
+def test_sigterm_finishes_the_chunk_checkpoints_and_prints_the_resume_command(reference, tmp_path):
+    run_dir = tmp_path / "run"
+    process = _train_process(*runs.cli_flags(run_dir))
+    _wait_for_checkpoint(run_dir, process)
+    process.send_signal(signal.SIGTERM)
+    output, _ = process.communicate(timeout=300)
+    assert process.returncode == 0, output
+    assert f"Resume with: python train.py --resume {run_dir}" in output.replace("\n", " ").replace("  ", " ")
+    stopped_at = checkpoint_steps(run_dir)[-1]
+    assert len(runs.progress_rows(run_dir)) == 1 + (stopped_at - 1000) // 500
+    if stopped_at == 5000:
+        pytest.skip("the run finished before the signal arrived")
+    resumed = subprocess.run(
+        [sys.executable, os.path.join(runs.ROOT, "train.py"), "--resume", str(run_dir)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    assert runs.progress_rows(run_dir) == runs.progress_rows(reference.run_dir)
+    loaded = run.load_run(str(run_dir), console=QUIET)
+    runs.assert_trees_equal(loaded.carry, reference.carry)
+
+
+def test_kill_9_at_random_moments_loses_nothing_but_time(reference, tmp_path):
+    """Kills train.py three times at random moments after its first checkpoint, some of them
+    during a checkpoint write (every chunk writes one); each resume starts from the last complete
+    checkpoint and the end result is the uninterrupted run's."""
+    rng = random.Random(1234)
+    run_dir = tmp_path / "run"
+    process = _train_process(*runs.cli_flags(run_dir))
+    kills = 0
+    after = 0
+    while kills < 3 and after < 5000:
+        _wait_for_checkpoint(run_dir, process, after)
+        time.sleep(rng.uniform(0.0, 1.5))
+        if process.poll() is not None:
+            break  # finished before this kill
+        process.kill()
+        process.wait()
+        kills += 1
+        assert checkpoint_steps(run_dir), "a complete checkpoint must survive the kill"
+        after = checkpoint_steps(run_dir)[-1]
+        process = _train_process("--resume", str(run_dir))
+    output, _ = process.communicate(timeout=300)
+    if process.returncode == 2 and "the run is complete" in output:
+        pass  # killed after its final checkpoint: nothing left to do
+    else:
+        assert process.returncode == 0, output
+    assert kills >= 1
+    assert runs.progress_rows(run_dir) == runs.progress_rows(reference.run_dir)
+    loaded = run.load_run(str(run_dir), console=QUIET)
+    runs.assert_trees_equal(loaded.carry, reference.carry)
