@@ -178,32 +178,45 @@ def test_sigterm_finishes_the_chunk_checkpoints_and_prints_the_resume_command(re
     runs.assert_trees_equal(loaded.carry, reference.carry)
 
 
-def test_kill_9_at_random_moments_loses_nothing_but_time(reference, tmp_path):
-    """Kills train.py three times at random moments after its first checkpoint, some of them
-    during a checkpoint write (every chunk writes one); each resume starts from the last complete
-    checkpoint and the end result is the uninterrupted run's."""
+def _wait_for_write_in_progress(run_dir, process, timeout=300) -> bool:
+    """Polls for orbax's temporary directory of a checkpoint being written; False if the run ends."""
+    deadline = time.time() + timeout
+    while time.time() < deadline and process.poll() is None:
+        if any(".orbax-checkpoint-tmp" in name for name in os.listdir(run_dir / "checkpoints")):
+            return True
+        time.sleep(0.002)
+    return False
+
+
+def test_kill_9_at_random_moments_and_mid_write_loses_nothing_but_time(reference, tmp_path):
+    """Kills train.py three times: in the middle of a checkpoint write (its temporary directory seen
+    on disk), then twice at a random moment up to half a second after a new checkpoint (about one
+    chunk on a CPU, so the run cannot finish first). Each resume starts from the last complete
+    checkpoint; the end result is the uninterrupted run's."""
     rng = random.Random(1234)
     run_dir = tmp_path / "run"
     process = _train_process(*runs.cli_flags(run_dir))
-    kills = 0
-    after = 0
+    kills, cut_writes, after = 0, 0, 0
     while kills < 3 and after < 5000:
         _wait_for_checkpoint(run_dir, process, after)
-        time.sleep(rng.uniform(0.0, 1.5))
+        if kills == 0:
+            if not _wait_for_write_in_progress(run_dir, process):
+                break
+        else:
+            time.sleep(rng.uniform(0.0, 0.5))
         if process.poll() is not None:
             break  # finished before this kill
         process.kill()
         process.wait()
         kills += 1
+        cut_writes += any(".orbax-checkpoint-tmp" in name for name in os.listdir(run_dir / "checkpoints"))
         assert checkpoint_steps(run_dir), "a complete checkpoint must survive the kill"
         after = checkpoint_steps(run_dir)[-1]
         process = _train_process("--resume", str(run_dir))
     output, _ = process.communicate(timeout=300)
-    if process.returncode == 2 and "the run is complete" in output:
-        pass  # killed after its final checkpoint: nothing left to do
-    else:
+    if not (process.returncode == 2 and "the run is complete" in output):  # else killed after the end
         assert process.returncode == 0, output
-    assert kills >= 1
+    assert kills == 3 and cut_writes >= 1, (kills, cut_writes)
     assert runs.progress_rows(run_dir) == runs.progress_rows(reference.run_dir)
     loaded = run.load_run(str(run_dir), console=QUIET)
     runs.assert_trees_equal(loaded.carry, reference.carry)
