@@ -3,7 +3,8 @@
 A checkpoint holds the whole loop carry (every parameter, target and optimiser state, alpha, the
 normaliser, the replay buffer, the environment states, the RNG key and the env-step counter of
 every seed) and a JSON record: format version, config, chunk index, wall time, the number of
-progress rows written so far and the path, shape and dtype of every array.
+progress rows written so far and the path, shape and dtype of every array. The agent state is an
+item of its own, so a policy can be loaded without reading the replay buffer.
 
 Writes are synchronous and atomic: orbax writes into a temporary directory and renames it only once
 complete, and lists only renamed ones, so a write cut off at any point (kill -9 included) is never
@@ -38,6 +39,10 @@ def _specs(tree) -> list[dict]:
         dict(path=jax.tree_util.keystr(path), shape=list(leaf.shape), dtype=str(leaf.dtype))
         for path, leaf in leaves
     ]
+
+
+def _parts(carry) -> dict[str, Any]:
+    return {"agent": carry.sac, "loop": carry._replace(sac=None)}
 
 
 def _name(index: int) -> str:
@@ -88,10 +93,12 @@ class CheckpointStore:
         return sorted(self._manager.all_steps())
 
     def save(self, env_steps: int, carry, record: dict) -> None:
-        record = dict(record, format_version=FORMAT_VERSION, specs=_specs(carry))
-        args = ocp.args.Composite(
-            arrays=ocp.args.StandardSave(_stored(carry)), record=ocp.args.JsonSave(record)
-        )
+        """Writes `carry` (a loop Carry) as two items, the agent and the rest, so that a policy can
+        be read without the replay buffer."""
+        parts = _parts(carry)
+        record = dict(record, format_version=FORMAT_VERSION, specs={k: _specs(v) for k, v in parts.items()})
+        items = {name: ocp.args.StandardSave(_stored(tree)) for name, tree in parts.items()}
+        args = ocp.args.Composite(record=ocp.args.JsonSave(record), **items)
         self._manager.save(env_steps, args=args, force=True)
         self._manager.wait_until_finished()
 
@@ -100,7 +107,16 @@ class CheckpointStore:
         return restored.record
 
     def restore(self, env_steps: int, like) -> tuple[Any, dict]:
-        """Reads checkpoint `env_steps` into a tree shaped like `like` (arrays or ShapeDtypeStructs)."""
+        """Reads checkpoint `env_steps` into a Carry shaped like `like` (arrays or ShapeDtypeStructs)."""
+        parts, record = self._restore_parts(env_steps, _parts(like))
+        return parts["loop"]._replace(sac=parts["agent"]), record
+
+    def restore_agent(self, env_steps: int, like) -> tuple[Any, dict]:
+        """Reads only the agent state (a SACState shaped like `like`) of checkpoint `env_steps`."""
+        parts, record = self._restore_parts(env_steps, {"agent": like})
+        return parts["agent"], record
+
+    def _restore_parts(self, env_steps: int, likes: dict[str, Any]) -> tuple[dict[str, Any], dict]:
         path = os.path.join(self.directory, str(env_steps))
         try:
             record = self.read_record(env_steps)
@@ -112,27 +128,33 @@ class CheckpointStore:
                 f"checkpoint {path} has format version {version}, this sac-jax reads {FORMAT_VERSION}; "
                 "resume it with the sac-jax version that wrote it"
             )
-        mismatch = describe_mismatch(record.get("specs", []), _specs(like))
-        if mismatch:
-            raise CheckpointError(f"checkpoint {path} does not fit this run: {mismatch}")
-        leaves, treedef = jax.tree.flatten(like)
+        for name, like in likes.items():
+            mismatch = describe_mismatch(record.get("specs", {}).get(name, []), _specs(like))
+            if mismatch:
+                raise CheckpointError(f"checkpoint {path} does not fit this run: {mismatch}")
+        flat = {name: jax.tree.flatten(like) for name, like in likes.items()}
         abstract = {
-            _name(i): jax.ShapeDtypeStruct(leaf.shape, leaf.dtype)
-            for i, leaf in enumerate(leaves)
-            if leaf.size
+            name: {
+                _name(i): jax.ShapeDtypeStruct(leaf.shape, leaf.dtype)
+                for i, leaf in enumerate(leaves)
+                if leaf.size
+            }
+            for name, (leaves, _) in flat.items()
         }
         try:
-            arrays = self._manager.restore(
-                env_steps, args=ocp.args.Composite(arrays=ocp.args.StandardRestore(abstract))
-            ).arrays
+            items = {name: ocp.args.StandardRestore(tree) for name, tree in abstract.items()}
+            arrays = self._manager.restore(env_steps, args=ocp.args.Composite(**items))
         except Exception as e:
             reason = (str(e).splitlines() or [""])[0][:160]
             raise CheckpointError(f"checkpoint {path} is unreadable ({type(e).__name__}: {reason})") from None
-        restored = [
-            arrays[_name(i)] if leaf.size else jnp.zeros(leaf.shape, leaf.dtype)
-            for i, leaf in enumerate(leaves)
-        ]
-        return jax.tree.unflatten(treedef, restored), record
+        out = {}
+        for name, (leaves, treedef) in flat.items():
+            restored = [
+                arrays[name][_name(i)] if leaf.size else jnp.zeros(leaf.shape, leaf.dtype)
+                for i, leaf in enumerate(leaves)
+            ]
+            out[name] = jax.tree.unflatten(treedef, restored)
+        return out, record
 
     def move_aside(self, env_steps: int) -> str:
         """Renames checkpoint `env_steps` so that it is no longer listed; returns its new path."""

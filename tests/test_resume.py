@@ -85,7 +85,7 @@ def test_a_checkpoint_cut_off_mid_write_is_never_read(reference, tmp_path):
 def test_an_unreadable_latest_checkpoint_falls_back_to_the_previous_one(reference, tmp_path):
     run_dir = tmp_path / "run"
     run.start(runs.config(run_dir), console=QUIET, should_stop=lambda chunk: chunk == 3)
-    arrays = run_dir / "checkpoints" / "2500" / "arrays"
+    arrays = run_dir / "checkpoints" / "2500" / "loop"
     for root, _, files in os.walk(arrays):
         for name in files:
             if not name.startswith("_"):
