@@ -55,6 +55,10 @@ class MjxEnv(Env):
         mujoco.mj_forward(self.mj_model, data)
         self._observation_size = int(self.observation(_CData(data)).shape[-1])
 
+    def render_scene(self):
+        """(MuJoCo model, pipeline state -> qpos) for drawing an episode with MuJoCo's renderer."""
+        return self.mj_model, lambda data: data.qpos
+
     # --- what a task defines ---------------------------------------------------------------------
 
     def configure_model(self, model: mujoco.MjModel) -> None:

@@ -27,6 +27,7 @@ def _angle_normalize(x: jax.Array) -> jax.Array:
 class Pendulum(Env):
     action_low = (-MAX_TORQUE,)
     action_high = (MAX_TORQUE,)
+    dt = DT
 
     def _obs(self, q: jax.Array) -> jax.Array:
         th, th_dot = q[0], q[1]
@@ -57,3 +58,25 @@ class Pendulum(Env):
     @property
     def backend(self) -> str:
         return "jax"
+
+    def render_scene(self):
+        """(MuJoCo model, pipeline state -> qpos) for drawing: a pole on a hinge, upright at 0."""
+        import mujoco
+
+        return mujoco.MjModel.from_xml_string(_RENDER_XML), lambda q: q[:1]
+
+
+# Only for pictures: the dynamics above are Gymnasium's closed form, not MuJoCo's.
+_RENDER_XML = """
+<mujoco>
+  <visual><global offwidth="1280" offheight="960" azimuth="90" elevation="-10"/></visual>
+  <worldbody>
+    <light pos="0 -2 3" dir="0 1 -1"/>
+    <geom type="plane" size="2 2 0.1" pos="0 0 -1.2" rgba=".85 .85 .85 1"/>
+    <body>
+      <joint name="hinge" type="hinge" axis="0 1 0"/>
+      <geom type="capsule" fromto="0 0 0 0 0 1" size="0.05" rgba=".8 .3 .2 1"/>
+    </body>
+  </worldbody>
+</mujoco>
+"""

@@ -8,4 +8,22 @@ from sac_jax.agent import Agent, SACState, make_agent, make_update
 from sac_jax.config import SACConfig, TrainConfig
 from sac_jax.replay import Transition
 
-__all__ = ["Agent", "SACConfig", "SACState", "TrainConfig", "Transition", "make_agent", "make_update"]
+__all__ = [
+    "Agent",
+    "SACConfig",
+    "SACState",
+    "TrainConfig",
+    "Transition",
+    "load_policy",
+    "make_agent",
+    "make_update",
+]
+
+
+def __getattr__(name: str):
+    # load_policy needs the environments (MuJoCo); importing sac_jax alone should not.
+    if name == "load_policy":
+        from sac_jax.policy import load_policy
+
+        return load_policy
+    raise AttributeError(f"module 'sac_jax' has no attribute {name!r}")

@@ -25,7 +25,7 @@ import orbax.checkpoint as ocp
 
 from sac_jax.validation import ConfigError
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the agent state is its own item
 DIRNAME = "checkpoints"
 
 

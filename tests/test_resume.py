@@ -104,8 +104,9 @@ def test_a_checkpoint_of_another_config_is_refused_naming_the_difference(tmp_pat
         run.resume(str(run_dir), console=QUIET)
 
     config_json.write_text(config_json.read_text().replace('"batch_size": 64', '"batch_size": 128'))
-    monkeypatch.setattr(checkpoint, "FORMAT_VERSION", 2)
-    with pytest.raises(run.ConfigError, match="format version 1, this sac-jax reads 2"):
+    written = checkpoint.FORMAT_VERSION
+    monkeypatch.setattr(checkpoint, "FORMAT_VERSION", written + 1)
+    with pytest.raises(run.ConfigError, match=f"format version {written}, this sac-jax reads {written + 1}"):
         run.resume(str(run_dir), console=QUIET)
 
 

@@ -1,0 +1,139 @@
+"""Watch a trained policy: `python -m sac_jax.play RUN_DIR [--episodes 10] [--checkpoint STEP]`.
+
+Runs deterministic episodes of the run's latest (or chosen) checkpoint on its environment, prints
+the mean, min and max return, and writes an MP4 of the first episode under RUN_DIR/videos/ (MuJoCo's
+renderer; `--no-video` skips it, `--html PATH` writes Brax's viewer for brax-* environments).
+"""
+
+from __future__ import annotations
+
+import os
+
+# MuJoCo reads this when first imported; EGL works headless with a GPU driver or Mesa's libEGL.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+from typing import NamedTuple  # noqa: E402
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import envs  # noqa: E402
+from envs import wrappers  # noqa: E402
+from sac_jax import render  # noqa: E402
+from sac_jax.policy import Policy, load_policy  # noqa: E402
+from sac_jax.validation import ConfigError  # noqa: E402
+
+
+class Episodes(NamedTuple):
+    returns: np.ndarray  # (episodes,)
+    lengths: np.ndarray  # (episodes,)
+    first_qpos: np.ndarray | None  # (1 + length of episode 0, nq), for the video
+    first_states: list | None  # pipeline states of episode 0, for the HTML viewer
+
+
+def run_episodes(policy: Policy, episodes: int, key: jax.Array, video: bool, html: bool) -> Episodes:
+    config = policy.config
+    env = envs.make(config.env)
+    episode_env = wrappers.TimeLimit(env, config.episode_length)
+    if config.time_feature:
+        episode_env = wrappers.TimeFeature(episode_env, config.episode_length)
+    qpos_of = render.scene(env)[1] if video else (lambda state: jnp.zeros(()))
+
+    @jax.jit
+    def rollout(key):
+        state = jax.vmap(episode_env.reset)(jax.random.split(key, episodes))
+
+        def first(state):
+            return jax.tree.map(lambda x: x[0], state.pipeline_state)
+
+        def step(carry, _):
+            state, alive, total, length = carry
+            state = jax.vmap(episode_env.step)(state, policy.act(state.obs))
+            total = total + jnp.where(alive, state.reward, 0.0)
+            length = length + alive.astype(jnp.int32)
+            alive = alive & (state.done == 0)
+            record = (qpos_of(first(state)), first(state) if html else None)
+            return (state, alive, total, length), record
+
+        alive = jnp.ones((episodes,), bool)
+        zeros = jnp.zeros((episodes,), jnp.float32)
+        (_, _, total, length), (qpos, states) = jax.lax.scan(
+            step, (state, alive, zeros, zeros.astype(jnp.int32)), None, length=config.episode_length
+        )
+        return total, length, qpos_of(first(state)), qpos, first(state) if html else None, states
+
+    total, length, qpos0, qpos, state0, states = jax.device_get(rollout(key))
+    n = int(length[0])
+    first_qpos = np.concatenate([qpos0[None], qpos[:n]]) if video else None
+    first_states = None
+    if html:
+        first_states = [state0] + [jax.tree.map(lambda x, t=t: x[t], states) for t in range(n)]
+    return Episodes(np.asarray(total), np.asarray(length), first_qpos, first_states)
+
+
+def _free_path(path: str) -> str:
+    """`path`, or path-2, path-3, ... if it exists: a video is never overwritten."""
+    stem, ext = os.path.splitext(path)
+    candidate, i = path, 2
+    while os.path.exists(candidate):
+        candidate, i = f"{stem}-{i}{ext}", i + 1
+    return candidate
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m sac_jax.play", description=__doc__)
+    parser.add_argument("run_dir")
+    parser.add_argument("--checkpoint", type=int, help="env steps of the checkpoint (default: latest)")
+    parser.add_argument("--seed-index", type=int, default=0, help="which of the run's seeds")
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--key", type=int, default=0, help="seed of the episodes' reset noise")
+    parser.add_argument("--video", help="MP4 path (default RUN_DIR/videos/<steps>-seed<seed>.mp4)")
+    parser.add_argument("--no-video", action="store_true")
+    parser.add_argument("--html", help="also write Brax's HTML viewer here (brax-* environments)")
+    parser.add_argument("--width", type=int, default=640)
+    parser.add_argument("--height", type=int, default=480)
+    args = parser.parse_args(argv)
+    try:
+        for name in ("episodes", "width", "height"):
+            if getattr(args, name) <= 0:
+                raise ConfigError(f"--{name} must be a positive integer, got {getattr(args, name)}")
+        policy = load_policy(args.run_dir, args.seed_index, args.checkpoint)
+        env_name = policy.config.env
+        if args.html and os.path.exists(args.html):
+            raise ConfigError(f"--html {args.html} already exists; choose a new path")
+        if args.html:
+            render.check_html(envs.make(env_name))
+        video = not args.no_video
+        if video:
+            render.scene(envs.make(env_name))  # fails early for an environment without a model
+        result = run_episodes(policy, args.episodes, jax.random.PRNGKey(args.key), video, bool(args.html))
+        print(
+            f"{env_name}: policy of seed {policy.seed} at {policy.env_steps:,} env steps; "
+            f"{args.episodes} deterministic episodes: return mean {result.returns.mean():.1f}, "
+            f"min {result.returns.min():.1f}, max {result.returns.max():.1f}; "
+            f"length mean {result.lengths.mean():.0f}"
+        )
+        if video:
+            path = args.video or os.path.join(
+                args.run_dir, "videos", f"{policy.env_steps}-seed{policy.seed}.mp4"
+            )
+            path = _free_path(path)
+            os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+            env = envs.make(env_name)
+            mj_model, _ = render.scene(env)
+            images = render.frames(mj_model, result.first_qpos, args.width, args.height)
+            render.write_mp4(path, images, fps=1.0 / float(env.unwrapped.dt))
+            print(f"video of episode 0 ({len(images)} frames): {path}")
+        if args.html:
+            render.write_html(args.html, envs.make(env_name), result.first_states)
+            print(f"HTML viewer: {args.html}")
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,80 @@
+"""A trained policy as a plain function: `load_policy(run_dir)(obs) -> action`.
+
+The function is jitted and closes over one seed's actor parameters and observation normaliser; its
+actions are the deterministic tanh(mean), in the environment's own control range (as the
+environment receives them, after the training-time rescaling from [-1, 1]). Observations are what
+the agent saw: with `--time-feature`, the remaining fraction of the episode comes last.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+import envs
+from envs import wrappers
+from sac_jax.agent import SACState, make_agent
+from sac_jax.checkpoint import CheckpointError, CheckpointStore
+from sac_jax.config import TrainConfig
+from sac_jax.loop import seed_keys, wrap_for_training
+
+
+class Policy(NamedTuple):
+    act: jax.stages.Wrapped  # obs (..., obs_size) -> action (..., action_size)
+    state: SACState  # one seed's agent state; the function uses its actor and normaliser
+    config: TrainConfig
+    env_steps: int  # env steps of training behind this checkpoint
+    seed: int
+
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        return self.act(obs)
+
+
+def load_policy(run_dir: str, seed_index: int = 0, checkpoint: int | None = None) -> Policy:
+    """The policy of seed `seed_index` at checkpoint `checkpoint` (env steps; default the latest).
+
+    Reads only the agent state, never the replay buffer."""
+    from sac_jax.run import load_config  # run imports the training loop; only its reader is needed
+
+    config = load_config(run_dir)
+    if not 0 <= seed_index < config.num_seeds:
+        raise CheckpointError(
+            f"--seed-index {seed_index} is out of range: the run trained {config.num_seeds} seed(s)"
+        )
+    env = envs.make(config.env)
+    obs_size = wrap_for_training(env, config).observation_size
+    agent = make_agent(config.sac, obs_size, env.action_size)
+    store = CheckpointStore(run_dir, create=False)
+    try:
+        steps = store.steps()
+        if not steps:
+            raise CheckpointError(f"{run_dir} has no complete checkpoint yet")
+        step = steps[-1] if checkpoint is None else checkpoint
+        if step not in steps:
+            raise CheckpointError(
+                f"--checkpoint {step} is not in {os.path.join(run_dir, 'checkpoints')}; "
+                f"available: {', '.join(map(str, steps))}"
+            )
+        like = jax.eval_shape(jax.vmap(agent.init), seed_keys(config.seed, config.num_seeds))
+        states, record = store.restore_agent(step, like)
+    finally:
+        store.close()
+    state = jax.tree.map(lambda x: x[seed_index], states)
+    low, high = wrappers.action_bounds(env)
+    center, half_range = jnp.asarray((high + low) / 2), jnp.asarray((high - low) / 2)
+
+    @jax.jit
+    def act(state: SACState, obs: jax.Array) -> jax.Array:
+        # agent's [-1, 1] action, mapped to the control range exactly as wrappers.ActionRescale does
+        return center + half_range * agent.act_deterministic(state, obs)
+
+    return Policy(
+        act=jax.tree_util.Partial(act, state),
+        state=state,
+        config=config,
+        env_steps=int(record["env_steps"]),
+        seed=config.seed + seed_index,
+    )

@@ -1,0 +1,82 @@
+"""Drawing episodes: MuJoCo's offscreen renderer to an MP4, or Brax's HTML viewer.
+
+MuJoCo picks its OpenGL backend from MUJOCO_GL when it is first imported; headless machines need
+`egl` (a GPU driver, or Mesa's libEGL on a CPU) or `osmesa` (Mesa's software renderer). `sac_jax.play`
+sets `egl` unless the variable is already set.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from sac_jax.validation import ConfigError
+
+
+def scene(env) -> tuple[object, Callable]:
+    """(mujoco.MjModel, jittable pipeline state -> qpos) of an environment, or ConfigError."""
+    base = env.unwrapped
+    if hasattr(base, "render_scene"):
+        return base.render_scene()
+    mj_model = getattr(getattr(base, "sys", None), "mj_model", None)
+    if mj_model is not None:  # Brax's MJX environments
+        return mj_model, lambda state: state.q
+    raise ConfigError(f"{type(base).__name__} has no MuJoCo model to draw; pass --no-video")
+
+
+def frames(mj_model, qpos: np.ndarray, width: int = 640, height: int = 480) -> np.ndarray:
+    """(T, height, width, 3) uint8 images of the model at each row of qpos (T, nq).
+
+    The camera follows the first body below the world when it moves freely (a walker), and looks
+    at the whole model otherwise.
+    """
+    import mujoco
+
+    mj_model.vis.global_.offwidth = max(mj_model.vis.global_.offwidth, width)
+    mj_model.vis.global_.offheight = max(mj_model.vis.global_.offheight, height)
+    data = mujoco.MjData(mj_model)
+    camera = mujoco.MjvCamera()
+    mujoco.mjv_defaultFreeCamera(mj_model, camera)
+    if mj_model.njnt and mj_model.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE:
+        camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+        camera.trackbodyid = int(mj_model.jnt_bodyid[0])
+        camera.distance = 3.0 * float(mj_model.stat.extent) ** 0.5
+        camera.elevation = -20.0
+    try:
+        renderer = mujoco.Renderer(mj_model, height, width)
+    except Exception as e:  # no OpenGL context on this machine
+        raise ConfigError(
+            f"cannot render ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); set MUJOCO_GL=egl "
+            "(GPU driver or Mesa libEGL) or MUJOCO_GL=osmesa (apt install libosmesa6), or pass --no-video"
+        ) from None
+    images = np.empty((len(qpos), height, width, 3), np.uint8)
+    with renderer:
+        for t, q in enumerate(qpos):
+            data.qpos[:] = q
+            mujoco.mj_forward(mj_model, data)
+            renderer.update_scene(data, camera)
+            images[t] = renderer.render()
+    return images
+
+
+def write_mp4(path: str, images: Sequence[np.ndarray], fps: float) -> None:
+    import imageio.v2 as imageio
+
+    imageio.mimwrite(path, list(images), fps=fps, codec="libx264", macro_block_size=8)
+
+
+def check_html(env) -> None:
+    """Brax's viewer draws Brax systems: Brax's own environments (`brax-*`), not the project's."""
+    base = env.unwrapped
+    if not hasattr(getattr(base, "sys", None), "mj_model") or type(base).__module__.startswith("envs."):
+        raise ConfigError("--html works for Brax's environments (brax-*) only; use the MP4 video instead")
+
+
+def write_html(path: str, env, pipeline_states: list) -> None:
+    """Brax's self-contained HTML viewer of one episode."""
+    from brax.io import html
+
+    check_html(env)
+    with open(path, "w") as f:
+        f.write(html.render(env.unwrapped.sys, pipeline_states))
