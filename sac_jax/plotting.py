@@ -19,25 +19,34 @@ def read_curve(progress_csv: str) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(steps), returns.reshape(len(by_seed), len(steps))
 
 
-def plot_curves(runs: list[tuple[str, str]], out_path: str, title: str = "") -> None:
-    """Draws one mean curve with a min-max band per (label, progress.csv) pair."""
+def plot_curves(runs: list[tuple[str, str]], out_paths: str | list[str], title: str = "") -> list[dict]:
+    """Draws one mean curve with a min-max band per (label, progress.csv) pair, to each of
+    `out_paths` (the format follows the extension: .png, .svg, .pdf). Returns the plotted series:
+    label, env steps, mean, min and max over seeds."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    plt.rcParams["svg.fonttype"] = "none"  # text stays text in SVG files
+    series = []
     fig, ax = plt.subplots(figsize=(6, 4))
     for label, path in runs:
         steps, returns = read_curve(path)
         if returns.size == 0:
             continue
-        ax.plot(steps, returns.mean(axis=0), label=label)
-        ax.fill_between(steps, returns.min(axis=0), returns.max(axis=0), alpha=0.25)
+        mean, low, high = returns.mean(axis=0), returns.min(axis=0), returns.max(axis=0)
+        ax.plot(steps, mean, label=label)
+        ax.fill_between(steps, low, high, alpha=0.25)
+        series.append(dict(label=label, steps=steps, mean=mean, min=low, max=high, seeds=len(returns)))
     ax.set_xlabel("environment steps")
     ax.set_ylabel("average evaluation return")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend()
+    if series:
+        ax.legend()
     fig.tight_layout()
-    fig.savefig(out_path, dpi=120)
+    for out_path in [out_paths] if isinstance(out_paths, str) else out_paths:
+        fig.savefig(out_path, dpi=120)
     plt.close(fig)
+    return series

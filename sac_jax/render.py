@@ -46,8 +46,9 @@ def frames(mj_model, qpos: np.ndarray, width: int = 640, height: int = 480) -> n
     try:
         renderer = mujoco.Renderer(mj_model, height, width)
     except Exception as e:  # no OpenGL context on this machine
+        reason = (str(e).splitlines() or [""])[0]
         raise ConfigError(
-            f"cannot render ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); set MUJOCO_GL=egl "
+            f"cannot render ({type(e).__name__}: {reason}); set MUJOCO_GL=egl "
             "(GPU driver or Mesa libEGL) or MUJOCO_GL=osmesa (apt install libosmesa6), or pass --no-video"
         ) from None
     images = np.empty((len(qpos), height, width, 3), np.uint8)

@@ -1,0 +1,101 @@
+"""Using a trained run: the exported policy, playback with a video, and comparison plots."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+import runs
+from rich.console import Console
+
+import envs
+from envs import wrappers
+from sac_jax import load_policy, play, plot, run
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """Two seeds of Pendulum trained for 3,000 env steps (checkpoints at 2,000 and 3,000)."""
+    run_dir = tmp_path_factory.mktemp("trained") / "run"
+    config = runs.config(run_dir, total_steps=3000, eval_every=1000, checkpoint_every=1000, num_seeds=2)
+    run.start(config, console=Console(quiet=True))
+    return run_dir
+
+
+def test_exported_policy_gives_the_training_time_actions(trained):
+    loaded = run.load_run(str(trained), console=Console(quiet=True))
+    env = wrappers.ActionRescale(envs.make("pendulum"))
+    obs = jax.random.normal(jax.random.PRNGKey(3), (64, 3))
+    for seed_index in (0, 1):
+        state = jax.tree.map(lambda x, i=seed_index: x[i], loaded.carry.sac)
+        unit = loaded.trainer.agent.act_deterministic(state, obs)
+        expected = env._center + env._half_range * unit  # what the environment received in training
+        policy = load_policy(str(trained), seed_index=seed_index)
+        assert policy.env_steps == 3000 and policy.seed == seed_index
+        np.testing.assert_allclose(np.asarray(policy(obs)), np.asarray(expected), rtol=1e-6, atol=1e-6)
+        assert np.all(np.abs(np.asarray(policy(obs))) <= 2.0)  # Pendulum's torque limit
+    older = load_policy(str(trained), checkpoint=2000)
+    assert older.env_steps == 2000 and not np.allclose(older(obs), load_policy(str(trained))(obs))
+
+
+def test_play_prints_returns_and_writes_a_video_of_one_episode(trained, tmp_path):
+    import imageio.v2 as imageio
+
+    video = tmp_path / "episode.mp4"
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}  # play chooses EGL itself
+    result = subprocess.run(
+        [sys.executable, "-m", "sac_jax.play", str(trained), "--episodes", "3", "--video", str(video)],
+        capture_output=True,
+        text=True,
+        cwd=runs.ROOT,
+        env=env,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "3 deterministic episodes: return mean" in result.stdout and "at 3,000 env steps" in result.stdout
+    reader = imageio.get_reader(str(video))
+    # Pendulum episodes are 200 steps: the first state and one frame after each step.
+    assert reader.count_frames() == 201
+    frame = reader.get_data(100)
+    assert frame.shape == (480, 640, 3) and frame.std() > 5  # a picture, not a blank frame
+
+
+def test_play_refuses_bad_input_on_one_line(trained, tmp_path, capsys):
+    cases = [
+        ([str(tmp_path / "missing")], "no such directory"),
+        ([str(trained), "--checkpoint", "1234"], "--checkpoint 1234 is not in"),
+        ([str(trained), "--seed-index", "2"], "--seed-index 2 is out of range"),
+        ([str(trained), "--html", str(tmp_path / "x.html")], "--html works for Brax's environments"),
+        ([str(trained), "--episodes", "0"], "--episodes must be a positive integer"),
+    ]
+    for argv, fragment in cases:
+        with pytest.raises(SystemExit) as exit_info:
+            play.main(argv)
+        err = capsys.readouterr().err.strip()
+        assert exit_info.value.code == 2 and len(err.splitlines()) == 1 and fragment in err, err
+    assert not (trained / "videos").exists()
+
+
+def test_plot_compares_runs_in_png_and_svg(trained, tmp_path, capsys):
+    import matplotlib.image
+
+    output = tmp_path / "compare"
+    plot.main([str(trained), str(trained), "--label", "first", "second", "--output", str(output)])
+    png, svg = output.with_suffix(".png"), output.with_suffix(".svg")
+    assert matplotlib.image.imread(png).shape[:2] == (480, 720)
+    text = svg.read_text()
+    assert "first" in text and "second" in text
+    assert "first: 2 seed(s)" in capsys.readouterr().out
+    series = plot.plot_curves([("a", str(trained / "progress.csv"))], [str(tmp_path / "s.png")])
+    rows = runs.progress_rows(trained)
+    final = [float(r["eval_return_mean"]) for r in rows if r["env_steps"] == "3000"]
+    assert list(series[0]["steps"]) == [1000, 2000, 3000] and series[0]["mean"][-1] == pytest.approx(
+        np.mean(final)
+    )
+    with pytest.raises(SystemExit) as exit_info:
+        plot.main([str(trained), "--output", str(output)])  # exists: kept
+    assert exit_info.value.code == 2 and "already exists" in capsys.readouterr().err
