@@ -2,7 +2,9 @@
 
 `--env` picks the environment and its preset (sac_jax/presets.py); every other flag overrides one
 field of the configuration. `python train.py --env ant --help` lists them with the preset's values.
-`python train.py --resume RUN_DIR [--total-steps N]` continues a run from its last checkpoint.
+`--preset fast` or `--preset classic` applies a setting on top of it (massively parallel, or SAC's
+published one env / one update per step). `python train.py --resume RUN_DIR [--total-steps N]`
+continues a run from its last checkpoint.
 
 Exit status: 0 when the run completes or stops on Ctrl-C/SIGTERM with a checkpoint written; 2 for a
 mistake in the command line or the files it names (one line on stderr, nothing written); 1 when
@@ -53,6 +55,19 @@ def _parse_config(argv: list[str], default):
         _fail(_one_line(captured.getvalue()))
 
 
+def _without(flag: str, argv: list[str]) -> list[str]:
+    """argv minus `flag VALUE` / `flag=VALUE` (flags that train.py reads before tyro does)."""
+    out, skip = [], False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg == flag:
+            skip = True
+        elif not arg.startswith(flag + "="):
+            out.append(arg)
+    return out
+
+
 def _parse_resume(argv: list[str]) -> tuple[str, int | None]:
     parser = argparse.ArgumentParser(add_help=False)
     parser.add_argument("--resume")
@@ -75,6 +90,7 @@ def main(argv: list[str] | None = None) -> None:
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--env", default="ant")
     pre.add_argument("--resume")
+    pre.add_argument("--preset")
     try:
         known, _ = pre.parse_known_args(argv)
     except SystemExit:
@@ -89,15 +105,19 @@ def main(argv: list[str] | None = None) -> None:
             _fail(f"--env: {e}")
 
     from sac_jax import run
-    from sac_jax.presets import preset
+    from sac_jax.presets import SETTINGS, named
     from sac_jax.validation import ConfigError
+
+    if known.preset is not None and known.preset not in SETTINGS:
+        _fail(f"--preset {known.preset!r} is unknown; use one of {', '.join(SETTINGS)}")
 
     try:
         if known.resume is not None:
             run_dir, total_steps = _parse_resume(argv)
             result = run.resume(run_dir, total_steps)
         else:
-            result = run.start(_parse_config(argv, preset(known.env)))
+            default = named(known.preset or known.env, known.env)
+            result = run.start(_parse_config(_without("--preset", argv), default))
     except ConfigError as e:
         _fail(str(e))
     except run.DivergedError as e:

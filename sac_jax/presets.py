@@ -66,3 +66,47 @@ def preset(env: str) -> TrainConfig:
     overrides = dict(_PRESETS.get(env, {}))
     sac = SACConfig(**overrides.pop("sac", {}))
     return dataclasses.replace(TrainConfig(), env=env, sac=sac, **overrides)
+
+
+# Setting presets, applied on top of an environment's own preset by `named(setting, env)`.
+SETTINGS: dict[str, dict] = {
+    # SAC as published: one environment, one update of batch 256 per env step, 1M steps.
+    "classic": dict(
+        num_envs=1,
+        updates_per_step=1,
+        total_steps=1_000_000,
+        start_steps=10_000,
+        learning_starts=10_000,
+        eval_every=10_000,
+        buffer_size=1_000_000,
+    ),
+    # Massively parallel collection with large batches, in the spirit of FastSAC/FastTD3: 1,024
+    # environments, 8 updates of 4,096 transitions per batched step (each transition is sampled 32
+    # times on average), wider LayerNorm critics and observation normalisation. A starting point,
+    # not yet tuned on a GPU (see benchmarks/NOTES.md).
+    "fast": dict(
+        num_envs=1024,
+        updates_per_step=8,
+        total_steps=100_000_000,
+        start_steps=50_000,
+        learning_starts=50_000,
+        eval_every=500_000,
+        eval_episodes=8,
+        buffer_size=4_000_000,
+        sac=dict(
+            hidden_sizes=(512, 512), batch_size=4096, critic_layer_norm=True, normalize_observations=True
+        ),
+    ),
+}
+
+
+def named(setting: str, env: str) -> TrainConfig:
+    """`preset(env)` with a setting preset ('classic', 'fast') applied, or `preset(setting)` if
+    `setting` is an environment's name."""
+    if setting not in SETTINGS:
+        config = preset(setting)
+        return config if setting == env else dataclasses.replace(config, env=env)
+    base = preset(env)
+    overrides = dict(SETTINGS[setting])
+    sac = dataclasses.replace(base.sac, **overrides.pop("sac", {}))
+    return dataclasses.replace(base, sac=sac, **overrides)

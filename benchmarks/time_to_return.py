@@ -1,0 +1,116 @@
+"""Time (wall clock, compile included) and env steps to a target return, per seed.
+
+    python benchmarks/time_to_return.py --env ant --preset fast --target 5000 --budget-s 600
+    python benchmarks/time_to_return.py --env halfcheetah --preset classic --target 10000
+    python benchmarks/time_to_return.py --env pendulum --preset pendulum --target -300 --seeds 2  # CPU check
+
+Trains the seeds vmapped in one program (`train.py`'s loop, evaluation after every chunk) and
+stops at the wall-clock budget or at the end of the preset's steps. A seed reaches the target at
+the first evaluation whose mean deterministic return is at least `--target`; the time is the run's
+wall time at that row. Presets: `fast` and `classic` (sac_jax/presets.py), or the env's default
+(`--preset <env>`). Flags after `--` override fields as in train.py, e.g. `-- --batch-size 4096`.
+Writes the run under benchmarks/results/time_to_return/ (progress.csv, curve.png, config.json; no
+checkpoints kept) and a JSON summary; prints a table last.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import os
+import shutil
+import sys
+import time
+
+import jax
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from rich.console import Console  # noqa: E402
+
+from sac_jax import presets, run  # noqa: E402
+
+
+def first_reaching(progress_csv: str, target: float) -> dict[int, dict]:
+    """Per seed, the first progress row whose mean return is >= target (seeds never reaching it omitted)."""
+    hits: dict[int, dict] = {}
+    with open(progress_csv, newline="") as f:
+        for row in csv.DictReader(f):
+            seed = int(row["seed"])
+            if seed not in hits and float(row["eval_return_mean"]) >= target:
+                hits[seed] = dict(env_steps=int(row["env_steps"]), wall_time=float(row["wall_time"]))
+    return hits
+
+
+def final_returns(progress_csv: str) -> dict[int, float]:
+    last: dict[int, float] = {}
+    with open(progress_csv, newline="") as f:
+        for row in csv.DictReader(f):
+            last[int(row["seed"])] = float(row["eval_return_mean"])
+    return last
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--env", default="ant")
+    parser.add_argument("--preset", default="fast", help="fast, classic, or an environment's name")
+    parser.add_argument("--target", type=float, required=True)
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--budget-s", type=float, default=600.0, help="wall-clock limit, compile included")
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "time_to_return"))
+    args, overrides = parser.parse_known_args()
+    overrides = [a for a in overrides if a != "--"]
+
+    config = presets.named(args.preset, args.env)
+    config = dataclasses.replace(config, num_seeds=args.seeds, checkpoint_every=10**12, keep_checkpoints=1)
+    if overrides:
+        import tyro
+
+        from sac_jax.config import TrainConfig
+
+        config = tyro.cli(TrainConfig, default=config, args=overrides, config=(tyro.conf.OmitArgPrefixes,))
+    device = getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    run_dir = os.path.join(args.out, f"{args.env}-{args.preset}-{device.replace(' ', '_')}-{stamp}")
+    config = dataclasses.replace(config, output_dir=run_dir)
+    started = time.perf_counter()
+    result = run.start(
+        config,
+        console=Console(stderr=True),
+        should_stop=lambda chunk: time.perf_counter() - started > args.budget_s,
+    )
+    shutil.rmtree(os.path.join(run_dir, "checkpoints"), ignore_errors=True)  # large; not a result
+    progress = os.path.join(run_dir, "progress.csv")
+    hits, finals = first_reaching(progress, args.target), final_returns(progress)
+    summary = dict(
+        env=args.env,
+        preset=args.preset,
+        device=device,
+        jax=jax.__version__,
+        target=args.target,
+        budget_s=args.budget_s,
+        stopped_by_budget=result.stopped_by is not None,
+        env_steps_done=result.env_steps[-1],
+        seeds={str(s): dict(final_return=finals[s], reached=hits.get(s)) for s in sorted(finals)},
+        config=dataclasses.asdict(config),
+    )
+    with open(os.path.join(run_dir, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    print(
+        f"\n{args.env} / {args.preset} on {device}: target {args.target:,.0f}, budget {args.budget_s:.0f} s"
+    )
+    print(f"{'seed':>4} {'final return':>13} {'reached at env steps':>21} {'wall s':>8}")
+    for seed in sorted(finals):
+        hit = hits.get(seed)
+        steps = f"{hit['env_steps']:,}" if hit else "not reached"
+        wall = f"{hit['wall_time']:.0f}" if hit else "-"
+        print(f"{seed:>4} {finals[seed]:>13,.1f} {steps:>21} {wall:>8}")
+    print(f"written to {run_dir}")
+
+
+if __name__ == "__main__":
+    main()

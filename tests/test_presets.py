@@ -1,0 +1,42 @@
+"""Presets: each environment's default, and the 'classic' and 'fast' settings on top of it."""
+
+import os
+import sys
+
+from sac_jax import presets
+from sac_jax.validation import validate
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
+
+
+def test_settings_apply_on_top_of_the_environment_preset():
+    classic = presets.named("classic", "halfcheetah")
+    assert (classic.env, classic.num_envs, classic.updates_per_step, classic.sac.batch_size) == (
+        "halfcheetah",
+        1,
+        1,
+        256,
+    )
+    fast = presets.named("fast", "ant")
+    assert fast.env == "ant" and fast.num_envs == 1024 and fast.sac.critic_layer_norm
+    assert fast.sac.hidden_sizes == (512, 512) and fast.sac.normalize_observations
+    assert presets.named("pendulum", "pendulum") == presets.preset("pendulum")
+    for config in (classic, fast, presets.named("classic", "pendulum")):
+        validate(config)
+
+
+def test_time_to_return_reads_the_first_row_at_the_target(tmp_path):
+    from time_to_return import final_returns, first_reaching
+
+    progress = tmp_path / "progress.csv"
+    progress.write_text(
+        "env_steps,wall_time,seed,eval_return_mean\n"
+        "1000,10.0,0,-500\n1000,10.0,1,-200\n"
+        "2000,20.0,0,-250\n2000,20.0,1,-400\n"
+        "3000,30.0,0,-100\n3000,30.0,1,-350\n"
+    )
+    assert first_reaching(str(progress), -300) == {
+        1: dict(env_steps=1000, wall_time=10.0),
+        0: dict(env_steps=2000, wall_time=20.0),
+    }
+    assert final_returns(str(progress)) == {0: -100.0, 1: -350.0}
