@@ -11,7 +11,7 @@ import optax
 
 from sac_jax import distributions, losses, normalizer
 from sac_jax.config import SACConfig
-from sac_jax.networks import Actor, Critic
+from sac_jax.networks import Actor, Critic, Value
 from sac_jax.replay import Transition
 
 OPTIMIZERS: dict[str, Callable[[float], optax.GradientTransformation]] = {
@@ -73,17 +73,23 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
             return obs
         return normalizer.normalize(state.obs_stats, obs)
 
+    value = Value(config.hidden_sizes, config.activation, config.init, config.critic_layer_norm)
+
     def init(key: jax.Array) -> SACState:
-        key_actor, key_critic = jax.random.split(key)
+        key_actor, key_critic, key_value = jax.random.split(key, 3)
         obs = jnp.zeros((1, obs_size), jnp.float32)
         action = jnp.zeros((1, action_size), jnp.float32)
         actor_params = actor.init(key_actor, obs)
         critic_params = critic.init(key_critic, obs, action)
+        target_params = critic_params
+        if config.algorithm == "value":  # Q networks and V together; only V has a target
+            critic_params = {"q": critic_params, "v": value.init(key_value, obs)}
+            target_params = critic_params["v"]
         log_alpha = jnp.log(jnp.asarray(config.alpha, jnp.float32))
         return SACState(
             actor_params=actor_params,
             critic_params=critic_params,
-            target_critic_params=critic_params,
+            target_critic_params=target_params,
             log_alpha=log_alpha,
             actor_opt_state=actor_opt.init(actor_params),
             critic_opt_state=critic_opt.init(critic_params),
@@ -133,7 +139,14 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
 
         # 2. Actor, against the updated critics.
         (actor_loss, log_prob), actor_grads = jax.value_and_grad(losses.actor_loss, has_aux=True)(
-            state.actor_params, actor.apply, critic_params, critic.apply, obs, alpha, key_actor
+            state.actor_params,
+            actor.apply,
+            critic_params,
+            critic.apply,
+            obs,
+            alpha,
+            key_actor,
+            config.policy_l2,
         )
         actor_updates, actor_opt_state = actor_opt.update(
             actor_grads, state.actor_opt_state, state.actor_params
@@ -175,6 +188,84 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
         )
         return new_state, metrics
 
+    def value_update(state: SACState, batch: Transition, key: jax.Array) -> tuple[SACState, Metrics]:
+        """One step of the original SAC with a value network (config.algorithm == 'value').
+
+        As in Spinning Up's first SAC: every loss is computed from the parameters before this step
+        (Q, V and policy step together). Q_i regress on r + gamma (1 - d) V'(s') with the target V;
+        V regresses on min_i Q_i(s, a~) - alpha log pi(a~|s) with a~ freshly sampled from the
+        policy; the policy minimises alpha log pi(a~|s) - Q_1(s, a~) plus the optional L2 penalty.
+        Alpha (when tuned) and the Polyak update of the target V follow as in the twin-Q update.
+        """
+        obs = normalize(state, batch.obs)
+        next_obs = normalize(state, batch.next_obs)
+        alpha = jnp.exp(state.log_alpha)
+        q_params = state.critic_params["q"]
+
+        # The policy step, and the fresh action a~ it samples, which the V target reuses.
+        (actor_loss, log_prob), actor_grads = jax.value_and_grad(losses.actor_loss, has_aux=True)(
+            state.actor_params, actor.apply, q_params, critic.apply, obs, alpha, key, config.policy_l2, True
+        )
+        loc, log_std = actor.apply(state.actor_params, obs)
+        fresh_action, _ = distributions.sample_and_log_prob(loc, log_std, key)  # the same a~
+        v_target = losses.value_target(critic.apply(q_params, obs, fresh_action), log_prob, alpha)
+        next_v = value.apply(state.target_critic_params, next_obs)
+        q_target = jax.lax.stop_gradient(
+            config.reward_scale * batch.reward + config.discount * (1.0 - batch.terminal) * next_v
+        )
+
+        def value_losses(params):
+            q_loss, q = losses.critic_loss(params["q"], critic.apply, obs, batch.action, q_target)
+            v_loss = jnp.mean((value.apply(params["v"], obs) - v_target) ** 2)
+            return q_loss + v_loss, (q_loss, v_loss, q)
+
+        (_, (q_loss, v_loss, q)), critic_grads = jax.value_and_grad(value_losses, has_aux=True)(
+            state.critic_params
+        )
+        critic_updates, critic_opt_state = critic_opt.update(
+            critic_grads, state.critic_opt_state, state.critic_params
+        )
+        critic_params = optax.apply_updates(state.critic_params, critic_updates)
+        actor_updates, actor_opt_state = actor_opt.update(
+            actor_grads, state.actor_opt_state, state.actor_params
+        )
+        actor_params = optax.apply_updates(state.actor_params, actor_updates)
+
+        metrics: Metrics = {}
+        log_alpha, alpha_opt_state = state.log_alpha, state.alpha_opt_state
+        if config.autotune_alpha:
+            alpha_loss, alpha_grad = jax.value_and_grad(losses.alpha_loss)(
+                state.log_alpha, log_prob, target_entropy
+            )
+            alpha_update, alpha_opt_state = alpha_opt.update(
+                alpha_grad, state.alpha_opt_state, state.log_alpha
+            )
+            log_alpha = optax.apply_updates(state.log_alpha, alpha_update)
+            metrics["alpha_loss"] = alpha_loss
+        new_state = SACState(
+            actor_params=actor_params,
+            critic_params=critic_params,
+            target_critic_params=optax.incremental_update(
+                critic_params["v"], state.target_critic_params, config.tau
+            ),
+            log_alpha=log_alpha,
+            actor_opt_state=actor_opt_state,
+            critic_opt_state=critic_opt_state,
+            alpha_opt_state=alpha_opt_state,
+            obs_stats=state.obs_stats,
+            step=state.step + 1,
+        )
+        metrics.update(
+            critic_loss=q_loss,
+            value_loss=v_loss,
+            actor_loss=actor_loss,
+            alpha=alpha,
+            entropy=-jnp.mean(log_prob),
+            q_mean=jnp.mean(q),
+            target_q_mean=jnp.mean(q_target),
+        )
+        return new_state, metrics
+
     def act(state: SACState, obs: jax.Array, key: jax.Array) -> jax.Array:
         """A stochastic action in [-1, 1]^A for exploration."""
         loc, log_std = actor.apply(state.actor_params, normalize(state, obs))
@@ -186,7 +277,8 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
         loc, _ = actor.apply(state.actor_params, normalize(state, obs))
         return distributions.mode(loc)
 
-    return Agent(init, update, act, act_deterministic, actor, critic)
+    chosen_update = value_update if config.algorithm == "value" else update
+    return Agent(init, chosen_update, act, act_deterministic, actor, critic)
 
 
 def make_update(config: SACConfig, obs_size: int, action_size: int):

@@ -13,6 +13,10 @@ import dataclasses
 class SACConfig:
     """Soft Actor-Critic: networks, losses and optimisers."""
 
+    algorithm: str = "twin_q"
+    """'twin_q': SAC with a clipped double-Q target from target critics (the SAC v2 paper, Spinning
+    Up today). 'value': the original SAC with a state-value network V and its Polyak target, which
+    the report implements (Q targets r + gamma V'(s'), V target min_i Q_i(s, a~) - alpha log pi)."""
     hidden_sizes: tuple[int, ...] = (256, 256)
     """Widths of the hidden layers of the policy and of each critic."""
     activation: str = "relu"
@@ -46,6 +50,8 @@ class SACConfig:
     """Tune alpha toward target_entropy by gradient descent; off keeps alpha fixed."""
     target_entropy: float | None = None
     """Entropy the tuned alpha aims for; default -|A| (minus the number of action dimensions)."""
+    policy_l2: float = 0.0
+    """Weight of an L2 penalty on the policy's pre-tanh mean and log-std (the report's code: 1e-3)."""
     reward_scale: float = 1.0
     """Factor applied to rewards inside the critic target."""
     normalize_observations: bool = False

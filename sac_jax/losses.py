@@ -54,8 +54,12 @@ def actor_loss(
     obs: jax.Array,
     alpha: jax.Array,
     key: jax.Array,
+    l2: float = 0.0,
+    first_q_only: bool = False,
 ) -> tuple[jax.Array, jax.Array]:
-    """mean_B (alpha log pi(a~|s) - min_i Q_i(s, a~)), a~ reparameterised (pseudocode line 14).
+    """mean_B (alpha log pi(a~|s) - min_i Q_i(s, a~)), a~ reparameterised (pseudocode line 14),
+    plus `policy_l2(l2)`. `first_q_only` uses Q_1 instead of the minimum, as Spinning Up's first
+    (V-network) SAC does.
 
     Only the policy is differentiated: the critic parameters are held under stop_gradient.
     Returns (loss, log_prob of a~).
@@ -63,10 +67,25 @@ def actor_loss(
     loc, log_std = actor_apply(actor_params, obs)
     action, log_prob = distributions.sample_and_log_prob(loc, log_std, key)
     q = critic_apply(jax.lax.stop_gradient(critic_params), obs, action)
-    loss = jnp.mean(alpha * log_prob - jnp.min(q, axis=-1))
+    q_pi = q[..., 0] if first_q_only else jnp.min(q, axis=-1)
+    loss = jnp.mean(alpha * log_prob - q_pi)
+    if l2:
+        loss = loss + policy_l2(loc, log_std, l2)
     return loss, log_prob
 
 
 def alpha_loss(log_alpha: jax.Array, log_prob: jax.Array, target_entropy: float) -> jax.Array:
     """mean_B -alpha (log pi(a~|s) + target_entropy), SAC paper (v2) eq. 18, alpha = exp(log_alpha)."""
     return -jnp.mean(jnp.exp(log_alpha) * jax.lax.stop_gradient(log_prob + target_entropy))
+
+
+def policy_l2(loc: jax.Array, log_std: jax.Array, coefficient: float) -> jax.Array:
+    """coefficient * 0.5 * (mean(mu^2) + mean(log_std^2)): the original SAC code's penalty on the
+    pre-tanh mean and log-std, which the report's implementation keeps (coefficient 1e-3)."""
+    return coefficient * 0.5 * (jnp.mean(loc**2) + jnp.mean(log_std**2))
+
+
+def value_target(q_fresh: jax.Array, log_prob: jax.Array, alpha: jax.Array) -> jax.Array:
+    """y_v(s) = min_i Q_i(s, a~) - alpha log pi(a~|s), a~ ~ pi(.|s) freshly sampled (the report's
+    equation; Spinning Up's first SAC pseudocode, line 12). No gradient flows through it."""
+    return jax.lax.stop_gradient(jnp.min(q_fresh, axis=-1) - alpha * log_prob)

@@ -129,3 +129,16 @@ class Critic(nn.Module):
             axis_size=self.n_critics,
         )
         return ensemble(self.hidden_sizes, self.activation, self.init_scheme, self.layer_norm)(obs, action)
+
+
+class Value(nn.Module):
+    """State-value network V(s) of the original SAC (Spinning Up's first version): returns (...,)."""
+
+    hidden_sizes: Sequence[int] = (256, 256)
+    activation: str = "relu"
+    init_scheme: str = "report"
+    layer_norm: bool = False
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        return MLP(self.hidden_sizes, 1, self.activation, self.init_scheme, self.layer_norm)(obs)[..., 0]

@@ -97,6 +97,29 @@ SETTINGS: dict[str, dict] = {
             hidden_sizes=(512, 512), batch_size=4096, critic_layer_norm=True, normalize_observations=True
         ),
     ),
+    # The report's implementation (a Spinning Up fork): the original SAC with a value network, fixed
+    # alpha 0.2, Polyak 0.995, learning rate 3e-4, batch 256, 10,000 uniform-random start steps,
+    # an L2 penalty of 1e-3 on the policy's mean and log-std, one env and one update per step.
+    "report": dict(
+        num_envs=1,
+        updates_per_step=1,
+        total_steps=1_000_000,
+        start_steps=10_000,
+        learning_starts=1_000,
+        eval_every=5_000,
+        buffer_size=1_000_000,
+        sac=dict(
+            algorithm="value",
+            autotune_alpha=False,
+            alpha=0.2,
+            tau=0.005,
+            actor_lr=3e-4,
+            critic_lr=3e-4,
+            batch_size=256,
+            policy_l2=1e-3,
+            hidden_sizes=(256, 256),
+        ),
+    ),
 }
 
 

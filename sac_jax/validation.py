@@ -61,6 +61,10 @@ def validate(config: TrainConfig) -> None:
         raise ConfigError(f"--init {sac.init!r} is unknown; use one of {', '.join(INITS)}")
     if sac.optimizer not in OPTIMIZERS:
         raise ConfigError(f"--optimizer {sac.optimizer!r} is unknown; use one of {', '.join(OPTIMIZERS)}")
+    if sac.algorithm not in ("twin_q", "value"):
+        raise ConfigError(f"--algorithm {sac.algorithm!r} is unknown; use twin_q or value")
+    if not (math.isfinite(sac.policy_l2) and sac.policy_l2 >= 0):
+        raise ConfigError(f"--policy-l2 must be finite and >= 0, got {sac.policy_l2!r}")
     if sac.log_std_mode not in ("clip", "tanh"):
         raise ConfigError(f"--log-std-mode {sac.log_std_mode!r} is unknown; use clip or tanh")
     for name in ("actor_lr", "critic_lr", "alpha_lr"):

@@ -44,7 +44,12 @@ def train(config: TrainConfig):
 
 def evaluate_pendulum(total_steps: int, num_seeds: int) -> np.ndarray:
     """Mean deterministic return per seed after training Pendulum's preset for total_steps."""
-    config = dataclasses.replace(preset("pendulum"), total_steps=total_steps, num_seeds=num_seeds)
+    return evaluate_pendulum_with(dataclasses.replace(preset("pendulum"), num_seeds=num_seeds), total_steps)
+
+
+def evaluate_pendulum_with(config: TrainConfig, total_steps: int) -> np.ndarray:
+    num_seeds = config.num_seeds
+    config = dataclasses.replace(config, total_steps=total_steps)
     trainer, carry = train(config)
     result = trainer.evaluate(carry, jax.random.split(jax.random.PRNGKey(42), num_seeds))
     return np.mean(result.episode_return, axis=1)
