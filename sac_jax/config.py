@@ -80,6 +80,13 @@ class TrainConfig:
     """Transitions collected before the first update (the warm-up)."""
     buffer_size: int = 1_000_000
     """Replay capacity in transitions; the oldest are overwritten once full."""
+    replay_sampling: str = "uniform"
+    """How updates sample the replay: 'uniform', or 'ere' (emphasise recent experience, see
+    sac_jax/sampling.py)."""
+    ere_eta: float = 0.996
+    """ERE's eta at the start of training (annealed to 1); smaller means more recent data."""
+    ere_min_window: int = 5000
+    """ERE's c_min: the fewest most-recent transitions an update samples from."""
     episode_length: int = 1000
     """Time limit of an episode; reaching it truncates (bootstraps) rather than terminates."""
     time_feature: bool = False

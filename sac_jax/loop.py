@@ -17,7 +17,7 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State
 
 from envs import wrappers
-from sac_jax import guard, normalizer, replay
+from sac_jax import guard, normalizer, replay, sampling
 from sac_jax.agent import Agent, SACState, make_agent
 from sac_jax.config import TrainConfig
 from sac_jax.replay import ReplayState, Transition
@@ -131,7 +131,15 @@ def make_trainer(config: TrainConfig, env: Env, check_finite: bool = True) -> Tr
         carry = collect(carry)
         key, key_sample, key_update = jax.random.split(carry.key, 3)
         # One draw of indices for all k updates of this step, then a scan over them.
-        batches = replay.sample(carry.buffer, key_sample, (k, sac.batch_size))
+        if config.replay_sampling == "ere":
+            eta = sampling.annealed_eta(config.ere_eta, carry.env_steps, config.total_steps)
+            updates = carry.sac.step + jnp.arange(k, dtype=jnp.int32)
+            windows = sampling.ere_windows(
+                carry.buffer.size, updates, eta, config.ere_min_window, config.episode_length
+            )
+            batches = replay.sample_recent(carry.buffer, key_sample, (k, sac.batch_size), windows[:, None])
+        else:
+            batches = replay.sample(carry.buffer, key_sample, (k, sac.batch_size))
 
         def update_step(sac_state, xs):
             batch, update_key = xs

@@ -71,3 +71,14 @@ def sample(state: ReplayState, key: jax.Array, shape: int | tuple[int, ...]) -> 
     shape = (shape,) if isinstance(shape, int) else tuple(shape)
     index = jax.random.randint(key, shape, 0, jnp.maximum(state.size, 1))
     return jax.tree.map(lambda buf: buf[index], state.data)
+
+
+def sample_recent(
+    state: ReplayState, key: jax.Array, shape: tuple[int, ...], window: jax.Array
+) -> Transition:
+    """Uniform sample from the `window` most recently written rows (window broadcasts to `shape`;
+    it is clipped to [1, size]); the write index wraps, so "recent" follows it around the ring."""
+    window = jnp.clip(window, 1, jnp.maximum(state.size, 1))
+    back = jax.random.randint(key, shape, 0, window)  # 0 = the newest row
+    index = (state.insert_pos - 1 - back) % capacity(state)
+    return jax.tree.map(lambda buf: buf[index], state.data)

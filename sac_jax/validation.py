@@ -41,6 +41,7 @@ def validate(config: TrainConfig) -> None:
         "eval_every",
         "eval_episodes",
         "checkpoint_every",
+        "ere_min_window",
         "keep_checkpoints",
     ):
         _positive_int(name.replace("_", "-"), getattr(config, name))
@@ -50,6 +51,10 @@ def validate(config: TrainConfig) -> None:
         value = getattr(config, name)
         if not isinstance(value, int) or value < 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be an integer >= 0, got {value!r}")
+    if config.replay_sampling not in ("uniform", "ere"):
+        raise ConfigError(f"--replay-sampling {config.replay_sampling!r} is unknown; use uniform or ere")
+    if not (math.isfinite(config.ere_eta) and 0 < config.ere_eta <= 1):
+        raise ConfigError(f"--ere-eta must be in (0, 1], got {config.ere_eta!r}")
     sac = config.sac
     _positive_int("batch-size", sac.batch_size)
     _positive_int("n-critics", sac.n_critics)

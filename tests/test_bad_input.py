@@ -100,6 +100,20 @@ CASES = [
     ("unknown activation", "new", [*PENDULUM, "--activation", "swishy"], ["--activation 'swishy'", "selu"]),
     ("unknown optimizer", "new", [*PENDULUM, "--optimizer", "sgdd"], ["--optimizer 'sgdd'", "amsgrad"]),
     ("unknown init", "new", [*PENDULUM, "--init", "xavier"], ["--init 'xavier'", "flax"]),
+    (
+        "unknown algorithm",
+        "new",
+        [*PENDULUM, "--algorithm", "sac1"],
+        ["--algorithm 'sac1'", "twin_q or value"],
+    ),
+    ("negative policy L2", "new", [*PENDULUM, "--policy-l2", "-1"], ["--policy-l2", ">= 0"]),
+    (
+        "unknown replay sampling",
+        "new",
+        [*PENDULUM, "--replay-sampling", "per"],
+        ["--replay-sampling", "uniform or ere"],
+    ),
+    ("ERE eta above one", "new", [*PENDULUM, "--ere-eta", "1.5"], ["--ere-eta", "(0, 1]"]),
     ("unknown log-std mode", "new", [*PENDULUM, "--log-std-mode", "soft"], ["--log-std-mode"]),
     (
         "buffer beyond int32 indices",
