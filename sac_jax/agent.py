@@ -98,6 +98,17 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
             step=jnp.zeros((), jnp.int32),
         )
 
+    def alpha_step(state: SACState, log_prob: jax.Array):
+        """(log_alpha, alpha_opt_state, metrics) after one step on log(alpha) when it is tuned;
+        unchanged (and no metric) when alpha is fixed."""
+        if not config.autotune_alpha:
+            return state.log_alpha, state.alpha_opt_state, {}
+        alpha_loss, alpha_grad = jax.value_and_grad(losses.alpha_loss)(
+            state.log_alpha, log_prob, target_entropy
+        )
+        alpha_update, alpha_opt_state = alpha_opt.update(alpha_grad, state.alpha_opt_state, state.log_alpha)
+        return optax.apply_updates(state.log_alpha, alpha_update), alpha_opt_state, {"alpha_loss": alpha_loss}
+
     def update(state: SACState, batch: Transition, key: jax.Array) -> tuple[SACState, Metrics]:
         """One SAC gradient step on a batch; pure, jit-able, vmap-able over seeds.
 
@@ -154,17 +165,7 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
         actor_params = optax.apply_updates(state.actor_params, actor_updates)
 
         # 3. Alpha.
-        metrics: Metrics = {}
-        log_alpha, alpha_opt_state = state.log_alpha, state.alpha_opt_state
-        if config.autotune_alpha:
-            alpha_loss, alpha_grad = jax.value_and_grad(losses.alpha_loss)(
-                state.log_alpha, log_prob, target_entropy
-            )
-            alpha_update, alpha_opt_state = alpha_opt.update(
-                alpha_grad, state.alpha_opt_state, state.log_alpha
-            )
-            log_alpha = optax.apply_updates(state.log_alpha, alpha_update)
-            metrics["alpha_loss"] = alpha_loss
+        log_alpha, alpha_opt_state, metrics = alpha_step(state, log_prob)
 
         target_critic_params = optax.incremental_update(critic_params, state.target_critic_params, config.tau)
         new_state = SACState(
@@ -231,18 +232,8 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
         )
         actor_params = optax.apply_updates(state.actor_params, actor_updates)
 
-        metrics: Metrics = {}
-        log_alpha, alpha_opt_state = state.log_alpha, state.alpha_opt_state
-        if config.autotune_alpha:
-            alpha_loss, alpha_grad = jax.value_and_grad(losses.alpha_loss)(
-                state.log_alpha, log_prob, target_entropy
-            )
-            alpha_update, alpha_opt_state = alpha_opt.update(
-                alpha_grad, state.alpha_opt_state, state.log_alpha
-            )
-            log_alpha = optax.apply_updates(state.log_alpha, alpha_update)
-            metrics["alpha_loss"] = alpha_loss
-        new_state = SACState(
+        log_alpha, alpha_opt_state, metrics = alpha_step(state, log_prob)
+        new_state = state._replace(
             actor_params=actor_params,
             critic_params=critic_params,
             target_critic_params=optax.incremental_update(
@@ -252,7 +243,6 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
             actor_opt_state=actor_opt_state,
             critic_opt_state=critic_opt_state,
             alpha_opt_state=alpha_opt_state,
-            obs_stats=state.obs_stats,
             step=state.step + 1,
         )
         metrics.update(
