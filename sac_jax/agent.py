@@ -60,7 +60,10 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
         config.init,
         config.critic_layer_norm,
     )
-    make_opt = OPTIMIZERS[config.optimizer]
+    def make_opt(learning_rate: float) -> optax.GradientTransformation:
+        opt = OPTIMIZERS[config.optimizer](learning_rate)
+        return optax.flatten(opt) if config.flatten_optimizer else opt
+
     actor_opt = make_opt(config.actor_lr)
     critic_opt = make_opt(config.critic_lr)
     alpha_opt = make_opt(config.alpha_lr)

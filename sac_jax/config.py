@@ -32,6 +32,9 @@ class SACConfig:
     """How the policy's log-std is kept in [-20, 2]: 'clip' or 'tanh' (smooth rescaling)."""
     optimizer: str = "adam"
     """Optimiser for every network: 'adam' or 'amsgrad'."""
+    flatten_optimizer: bool = False
+    """Run each network's optimiser on one flat vector of all its parameters (optax.flatten): the
+    same arithmetic in fewer, larger kernels. Changes the layout of optimiser states in checkpoints."""
     actor_lr: float = 3e-4
     """Learning rate of the policy."""
     critic_lr: float = 3e-4

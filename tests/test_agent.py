@@ -1,5 +1,7 @@
 """Contract of the pure update: structure, purity, determinism, vmap, and the order of its steps."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -206,3 +208,19 @@ def test_initialisation_schemes(init, key):
     else:
         np.testing.assert_array_equal(first["bias"], 0.0)
         assert np.abs(last["kernel"]).max() > 3e-3
+
+
+@pytest.mark.parametrize("algorithm", ["twin_q", "value"])
+def test_flattened_optimizer_computes_the_same_updates(algorithm, key):
+    """optax.flatten changes only how Adam's elementwise arithmetic is laid out in kernels."""
+    per_leaf = make_agent(dataclasses.replace(CONFIG, algorithm=algorithm), OBS, ACT)
+    flat = make_agent(dataclasses.replace(CONFIG, algorithm=algorithm, flatten_optimizer=True), OBS, ACT)
+    batches = jax.vmap(make_batch)(jax.random.split(key, 5))
+    keys = jax.random.split(key, 5)
+
+    def run(agent):
+        state, metrics = jax.lax.scan(lambda s, xs: agent.update(s, *xs), agent.init(key), (batches, keys))
+        return state._replace(actor_opt_state=(), critic_opt_state=(), alpha_opt_state=()), metrics
+
+    for a, b in zip(jax.tree.leaves(run(per_leaf)), jax.tree.leaves(run(flat)), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)

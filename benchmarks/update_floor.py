@@ -1,0 +1,220 @@
+"""How fast could one SAC update be on this device? Its measured time next to two floors.
+
+    python benchmarks/update_floor.py                  # batch 256, hidden 256x256, Ant's sizes
+    python benchmarks/update_floor.py --quick          # small sizes, to check the script on a CPU
+
+For the pure update (twin Q, tuned alpha) this reports:
+  * measured: updates/s of `lax.scan` over 1,000 updates (median of 5 calls), for each variant
+    (the default per-leaf optimiser and `--flatten-optimizer`);
+  * FLOPs per update from XLA's cost analysis of the compiled update, and the compute floor
+    FLOPs / the device's measured float32 matmul rate (a large square matmul at the precision the
+    process runs with, JAX_DEFAULT_MATMUL_PRECISION);
+  * kernels per update: the instructions of the compiled scan body that launch work on the device
+    (fusions, library calls, copies; not parameters, tuples, bitcasts or constants), and the launch
+    floor kernels x the measured cost of one small dependent kernel (a chain of tiny matmuls).
+Prints a table last and writes JSON to benchmarks/results/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import re
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from sac_jax.agent import make_agent  # noqa: E402
+from sac_jax.config import SACConfig  # noqa: E402
+from sac_jax.replay import Transition  # noqa: E402
+from throughput import commit, device_name  # noqa: E402
+
+# HLO instructions that do not launch a kernel of their own.
+FREE_OPCODES = {
+    "parameter",
+    "constant",
+    "tuple",
+    "get-tuple-element",
+    "bitcast",
+    "after-all",
+    "partition-id",
+    "replica-id",
+}
+INSTRUCTION = re.compile(r"^\s*(?:ROOT\s+)?[%\w.\-]+\s*=\s*[^=]*?\s([a-z][a-z0-9\-]*)\(")
+
+
+def median_time(fn, *args, repeats: int = 5) -> float:
+    jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return sorted(times)[len(times) // 2]
+
+
+def computations(hlo_text: str) -> dict[str, list[str]]:
+    """Optimised HLO text split into its computations: name -> instruction lines; the entry
+    computation is also under the key "ENTRY"."""
+    out: dict[str, list[str]] = {}
+    name = None
+    for line in hlo_text.splitlines():
+        header = re.match(r"^(ENTRY\s+)?%?([\w.\-]+)\s.*\{\s*$", line)
+        if header and not line.startswith(" "):
+            name = header.group(2)
+            out[name] = []
+            if header.group(1):
+                out["ENTRY"] = out[name]
+        elif name is not None and line.startswith(" "):
+            out[name].append(line)
+    return out
+
+
+def launched_ops(lines: list[str]) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for line in lines:
+        match = INSTRUCTION.match(line)
+        if match and match.group(1) not in FREE_OPCODES:
+            counts[match.group(1)] = counts.get(match.group(1), 0) + 1
+    return counts
+
+
+def while_body_ops(hlo_text: str) -> dict[str, int]:
+    """Kernel-launching instructions of the body of the largest while loop (the scan over updates)."""
+    comps = computations(hlo_text)
+    bodies = set(re.findall(r"body=%?([\w.\-]+)", hlo_text))
+    if not bodies:
+        raise RuntimeError("no while loop in the compiled scan")
+    return max((launched_ops(comps[b]) for b in bodies if b in comps), key=lambda c: sum(c.values()))
+
+
+def random_batches(key, updates: int, batch_size: int, obs_size: int, action_size: int) -> Transition:
+    k = jax.random.split(key, 5)
+    return Transition(
+        obs=jax.random.normal(k[0], (updates, batch_size, obs_size)),
+        action=jax.random.uniform(k[1], (updates, batch_size, action_size), minval=-1, maxval=1),
+        reward=jax.random.normal(k[2], (updates, batch_size)),
+        next_obs=jax.random.normal(k[3], (updates, batch_size, obs_size)),
+        terminal=jnp.zeros((updates, batch_size)),
+    )
+
+
+def measure_update(config: SACConfig, obs_size: int, action_size: int, updates: int) -> dict:
+    agent = make_agent(config, obs_size, action_size)
+    key = jax.random.PRNGKey(0)
+    state = agent.init(key)
+    batches = random_batches(key, updates, config.batch_size, obs_size, action_size)
+
+    def many(state, batches, key):
+        return jax.lax.scan(
+            lambda s, xs: agent.update(s, *xs), state, (batches, jax.random.split(key, updates))
+        )
+
+    compiled = jax.jit(many).lower(state, batches, key).compile()
+    body = while_body_ops(compiled.as_text())
+    single = jax.jit(agent.update).lower(state, jax.tree.map(lambda x: x[0], batches), key).compile()
+    cost = single.cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    seconds = median_time(compiled, state, batches, key)
+    return dict(
+        flatten_optimizer=config.flatten_optimizer,
+        batch_size=config.batch_size,
+        hidden=list(config.hidden_sizes),
+        updates_per_s=round(updates / seconds, 1),
+        us_per_update=round(seconds / updates * 1e6, 2),
+        flops_per_update=float(cost.get("flops", float("nan"))),
+        kernels_per_update=sum(body.values()),
+        kernels_by_opcode=dict(sorted(body.items(), key=lambda kv: -kv[1])),
+    )
+
+
+def matmul_rate(n: int) -> float:
+    """float32 FLOP/s of an n x n matmul at the process's default precision."""
+    a = jax.random.normal(jax.random.PRNGKey(1), (n, n))
+    b = jax.random.normal(jax.random.PRNGKey(2), (n, n))
+    seconds = median_time(jax.jit(lambda a, b: a @ b), a, b)
+    return 2 * n**3 / seconds
+
+
+def small_kernel_seconds(chain: int, width: int) -> tuple[float, int]:
+    """Seconds per launched kernel in a chain of `chain` dependent tiny matmuls + tanh, and the
+    kernel count of that program (from its HLO)."""
+    w = jax.random.normal(jax.random.PRNGKey(3), (width, width)) / width
+
+    def chained(x, w):
+        for _ in range(chain):
+            x = jnp.tanh(x @ w)
+        return x
+
+    x = jnp.ones((8, width))
+    compiled = jax.jit(chained).lower(x, w).compile()
+    kernels = sum(launched_ops(computations(compiled.as_text())["ENTRY"]).values())
+    return median_time(compiled, x, w) / kernels, kernels
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--hidden", type=int, nargs="+", default=[256, 256])
+    parser.add_argument("--updates", type=int, default=1000)
+    parser.add_argument("--quick", action="store_true", help="small sizes, for a CPU check")
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    args = parser.parse_args()
+    obs_size, action_size = 27, 8  # Ant's
+    matmul_n, chain = (512, 20) if args.quick else (8192, 200)
+    updates = 20 if args.quick else args.updates
+
+    base = SACConfig(hidden_sizes=tuple(args.hidden), batch_size=args.batch_size)
+    rows = [
+        measure_update(dataclasses.replace(base, flatten_optimizer=flat), obs_size, action_size, updates)
+        for flat in (False, True)
+    ]
+    rate = matmul_rate(matmul_n)
+    per_kernel_s, chain_kernels = small_kernel_seconds(chain, 256)
+    for row in rows:
+        row["compute_floor_us"] = round(row["flops_per_update"] / rate * 1e6, 3)
+        row["launch_floor_us"] = round(row["kernels_per_update"] * per_kernel_s * 1e6, 2)
+    meta = dict(
+        device=device_name(),
+        commit=commit(),
+        jax=jax.__version__,
+        matmul_precision=jax.config.jax_default_matmul_precision,
+        matmul_tflops=round(rate / 1e12, 2),
+        small_kernel_us=round(per_kernel_s * 1e6, 3),
+        small_kernel_chain=chain_kernels,
+        quick=args.quick,
+    )
+    os.makedirs(args.out, exist_ok=True)
+    tag = meta["device"].replace(" ", "_")
+    path = os.path.join(args.out, f"update_floor-{tag}{'-quick' if args.quick else ''}.json")
+    with open(path, "w") as f:
+        json.dump(dict(meta=meta, rows=rows), f, indent=2)
+
+    print(
+        f"\nupdate floor on {meta['device']} (commit {meta['commit']}, jax {meta['jax']}, precision "
+        f"{meta['matmul_precision']}): matmul {meta['matmul_tflops']} TFLOP/s, one small kernel "
+        f"{meta['small_kernel_us']} us; written to {path}"
+    )
+    print(
+        f"{'optimiser':10} {'updates/s':>10} {'us/update':>10} {'GFLOP':>7} {'compute floor us':>17} "
+        f"{'kernels':>8} {'launch floor us':>16}"
+    )
+    for row in rows:
+        print(
+            f"{'flat' if row['flatten_optimizer'] else 'per-leaf':10} {row['updates_per_s']:>10,.0f} "
+            f"{row['us_per_update']:>10.1f} {row['flops_per_update'] / 1e9:>7.3f} "
+            f"{row['compute_floor_us']:>17.2f} {row['kernels_per_update']:>8} {row['launch_floor_us']:>16.1f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
