@@ -18,6 +18,7 @@ import sys
 import time
 
 import jax
+from mujoco import mjx
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -36,8 +37,21 @@ TASKS = [
 ]
 
 
-def measure(task: str, batch: int, steps: int = 100, repeats: int = 3) -> dict:
-    env = wrappers.AutoReset(wrappers.TimeLimit(wrappers.ActionRescale(envs.make(task)), 1000))
+def with_options(env, options: dict[str, float]):
+    """The project env with MuJoCo solver options changed (e.g. tolerance, iterations, ls_iterations)."""
+    if not options:
+        return env
+    if not hasattr(env, "mj_model"):
+        raise SystemExit(f"--option applies to the project's MJX tasks, not {type(env).__name__}")
+    for name, value in options.items():
+        setattr(env.mj_model.opt, name, type(getattr(env.mj_model.opt, name))(value))
+    env.sys = mjx.put_model(env.mj_model)
+    return env
+
+
+def measure(task: str, batch: int, steps: int = 100, repeats: int = 3, options: dict | None = None) -> dict:
+    base = with_options(envs.make(task), options or {})
+    env = wrappers.AutoReset(wrappers.TimeLimit(wrappers.ActionRescale(base), 1000))
 
     @jax.jit
     def rollout(state, key):
@@ -67,7 +81,15 @@ def measure(task: str, batch: int, steps: int = 100, repeats: int = 3) -> dict:
         compile_and_first_s=round(compile_s, 2),
         median_s=round(median, 4),
         env_steps_per_s=round(batch * steps / median, 1),
+        options=options or {},
+        solver_niter_mean=niter_mean(state),
     )
+
+
+def niter_mean(state) -> float | None:
+    """Mean constraint-solver iterations of the last physics step (MJX Data.solver_niter), if any."""
+    niter = getattr(state.pipeline_state, "solver_niter", None)
+    return None if niter is None else round(float(jax.numpy.mean(niter)), 2)
 
 
 def main() -> None:
@@ -77,23 +99,37 @@ def main() -> None:
     parser.add_argument("--tasks", nargs="*", default=TASKS)
     parser.add_argument("--batches", nargs="*", type=int, default=[1024, 4096, 16384])
     parser.add_argument("--steps", type=int, default=100)
+    parser.add_argument(
+        "--option",
+        nargs="*",
+        default=[],
+        metavar="NAME=VALUE",
+        help="MuJoCo solver options for the project's tasks, e.g. tolerance=1e-6 iterations=10",
+    )
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     args = parser.parse_args()
+    options = dict(item.split("=", 1) for item in args.option)
     device = getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform)
     rows = []
     for task in args.tasks:
         for batch in args.batches:
-            rows.append(measure(task, batch, args.steps))
+            rows.append(measure(task, batch, args.steps, options=options))
             print(json.dumps(rows[-1]), flush=True)
     os.makedirs(args.out, exist_ok=True)
-    path = os.path.join(args.out, f"env_throughput-{device.replace(' ', '_')}.json")
+    suffix = "".join(f"-{k}{v}" for k, v in options.items())
+    path = os.path.join(args.out, f"env_throughput-{device.replace(' ', '_')}{suffix}.json")
     with open(path, "w") as f:
         json.dump(dict(device=device, jax=jax.__version__, rows=rows), f, indent=2)
     print(f"\nenv steps/s on {device} (jax {jax.__version__}); written to {path}")
-    print(f"{'task':26} {'batch':>7} {'env steps/s':>14} {'compile s':>10}")
+    print(f"{'task':26} {'options':28} {'batch':>7} {'env steps/s':>14} {'compile s':>10} {'niter':>6}")
     for row in rows:
         rate, compile_s = row["env_steps_per_s"], row["compile_and_first_s"]
-        print(f"{row['task']:26} {row['batch']:>7} {rate:>14,.0f} {compile_s:>10}")
+        opts = ",".join(f"{k}={v}" for k, v in row["options"].items()) or "-"
+        niter = row["solver_niter_mean"]
+        print(
+            f"{row['task']:26} {opts:28} {row['batch']:>7} {rate:>14,.0f} {compile_s:>10} "
+            f"{'-' if niter is None else niter:>6}"
+        )
 
 
 if __name__ == "__main__":
