@@ -10,7 +10,7 @@ Studies and their variants (the report's, plus the buffer sampling it points to)
   optimizer     Adam, AMSGrad
   activation    ReLU, SELU (with the SNN paper's LeCun-normal initialisation)
   time_feature  off, on
-  sampling      uniform, emphasise recent experience (ERE)
+  sampling      uniform, emphasise recent experience (ERE), prioritised experience replay (PER)
 
 Every variant starts from `--base` (default `report`: the report's own algorithm and schedule, one
 env and one update per step; `classic` is today's twin-Q SAC at the same schedule) with the study's
@@ -55,7 +55,11 @@ STUDIES: dict[str, list[tuple[str, dict, dict]]] = {
         ("no time feature", dict(time_feature=False), {}),
         ("time feature", dict(time_feature=True), {}),
     ],
-    "sampling": [("uniform", dict(replay_sampling="uniform"), {}), ("ERE", dict(replay_sampling="ere"), {})],
+    "sampling": [
+        ("uniform", dict(replay_sampling="uniform"), {}),
+        ("ERE", dict(replay_sampling="ere"), {}),
+        ("PER", dict(replay_sampling="per"), {}),
+    ],
 }
 
 

@@ -41,6 +41,10 @@ class Agent(NamedTuple):
 
     init: Callable[[jax.Array], SACState]
     update: Callable[[SACState, Transition, jax.Array], tuple[SACState, Metrics]]
+    # (state, batch, importance weights (batch,), key) -> (state, metrics, |TD error| (batch,))
+    prioritized_update: Callable[
+        [SACState, Transition, jax.Array, jax.Array], tuple[SACState, Metrics, jax.Array]
+    ]
     act: Callable[[SACState, jax.Array, jax.Array], jax.Array]
     act_deterministic: Callable[[SACState, jax.Array], jax.Array]
     actor: Actor
@@ -70,6 +74,11 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
     target_entropy = (
         default_target_entropy(action_size) if config.target_entropy is None else float(config.target_entropy)
     )
+
+    def td_abs(q: jax.Array, target: jax.Array) -> jax.Array:
+        """(batch,) mean over the Q networks of |Q_i(s, a) - y|, with the critics before the step:
+        how much each sample still has to teach, prioritised replay's priority."""
+        return jnp.mean(jnp.abs(q - target[..., None]), axis=-1)
 
     def normalize(state: SACState, obs: jax.Array) -> jax.Array:
         if not config.normalize_observations:
@@ -112,7 +121,9 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
         alpha_update, alpha_opt_state = alpha_opt.update(alpha_grad, state.alpha_opt_state, state.log_alpha)
         return optax.apply_updates(state.log_alpha, alpha_update), alpha_opt_state, {"alpha_loss": alpha_loss}
 
-    def update(state: SACState, batch: Transition, key: jax.Array) -> tuple[SACState, Metrics]:
+    def twin_q_update(
+        state: SACState, batch: Transition, key: jax.Array, weights: jax.Array | None
+    ) -> tuple[SACState, Metrics, jax.Array]:
         """One SAC gradient step on a batch; pure, jit-able, vmap-able over seeds.
 
         The three updates run in sequence, as in Spinning Up's pseudocode:
@@ -124,7 +135,8 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
              actor before its update; only log(alpha) is differentiated.
         Then the target critics move toward the updated critics by Polyak averaging with tau.
         Observations are normalised with the statistics in `state.obs_stats` when enabled; the
-        statistics themselves are updated by the data collector, not here.
+        statistics themselves are updated by the data collector, not here. `weights` (batch,)
+        weight the critic loss per sample (None: all alike); the third result is `td_abs`.
         """
         key_next, key_actor = jax.random.split(key)
         obs = normalize(state, batch.obs)
@@ -144,7 +156,7 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
             config.discount,
         )
         (critic_loss, q), critic_grads = jax.value_and_grad(losses.critic_loss, has_aux=True)(
-            state.critic_params, critic.apply, obs, batch.action, target
+            state.critic_params, critic.apply, obs, batch.action, target, weights
         )
         critic_updates, critic_opt_state = critic_opt.update(
             critic_grads, state.critic_opt_state, state.critic_params
@@ -190,9 +202,11 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
             q_mean=jnp.mean(q),
             target_q_mean=jnp.mean(target),
         )
-        return new_state, metrics
+        return new_state, metrics, td_abs(q, target)
 
-    def value_update(state: SACState, batch: Transition, key: jax.Array) -> tuple[SACState, Metrics]:
+    def value_update(
+        state: SACState, batch: Transition, key: jax.Array, weights: jax.Array | None
+    ) -> tuple[SACState, Metrics, jax.Array]:
         """One step of the original SAC with a value network (config.algorithm == 'value').
 
         As in Spinning Up's first SAC: every loss is computed from the parameters before this step
@@ -200,6 +214,8 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
         V regresses on min_i Q_i(s, a~) - alpha log pi(a~|s) with a~ freshly sampled from the
         policy; the policy minimises alpha log pi(a~|s) - Q_1(s, a~) plus the optional L2 penalty.
         Alpha (when tuned) and the Polyak update of the target V follow as in the twin-Q update.
+        `weights` weight both the Q and the V losses per sample; the third result is `td_abs` of
+        the Q networks.
         """
         obs = normalize(state, batch.obs)
         next_obs = normalize(state, batch.next_obs)
@@ -219,8 +235,8 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
         )
 
         def value_losses(params):
-            q_loss, q = losses.critic_loss(params["q"], critic.apply, obs, batch.action, q_target)
-            v_loss = jnp.mean((value.apply(params["v"], obs) - v_target) ** 2)
+            q_loss, q = losses.critic_loss(params["q"], critic.apply, obs, batch.action, q_target, weights)
+            v_loss = losses.value_loss(value.apply(params["v"], obs), v_target, weights)
             return q_loss + v_loss, (q_loss, v_loss, q)
 
         (_, (q_loss, v_loss, q)), critic_grads = jax.value_and_grad(value_losses, has_aux=True)(
@@ -257,7 +273,7 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
             q_mean=jnp.mean(q),
             target_q_mean=jnp.mean(q_target),
         )
-        return new_state, metrics
+        return new_state, metrics, td_abs(q, q_target)
 
     def act(state: SACState, obs: jax.Array, key: jax.Array) -> jax.Array:
         """A stochastic action in [-1, 1]^A for exploration."""
@@ -270,8 +286,22 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
         loc, _ = actor.apply(state.actor_params, normalize(state, obs))
         return distributions.mode(loc)
 
-    chosen_update = value_update if config.algorithm == "value" else update
-    return Agent(init, chosen_update, act, act_deterministic, actor, critic)
+    chosen_update = value_update if config.algorithm == "value" else twin_q_update
+
+    def update(state: SACState, batch: Transition, key: jax.Array) -> tuple[SACState, Metrics]:
+        """One gradient step of the configured algorithm, every sample weighted alike."""
+        new_state, metrics, _ = chosen_update(state, batch, key, None)
+        return new_state, metrics
+
+    def prioritized_update(
+        state: SACState, batch: Transition, weights: jax.Array, key: jax.Array
+    ) -> tuple[SACState, Metrics, jax.Array]:
+        """The same step with the critic (and V) losses weighted per sample by `weights` (batch,),
+        prioritised replay's importance weights; also returns the batch's |TD errors|, from which
+        the sampled rows get their new priorities."""
+        return chosen_update(state, batch, key, weights)
+
+    return Agent(init, update, prioritized_update, act, act_deterministic, actor, critic)
 
 
 def make_update(config: SACConfig, obs_size: int, action_size: int):

@@ -84,12 +84,19 @@ class TrainConfig:
     buffer_size: int = 1_000_000
     """Replay capacity in transitions; the oldest are overwritten once full."""
     replay_sampling: str = "uniform"
-    """How updates sample the replay: 'uniform', or 'ere' (emphasise recent experience, see
-    sac_jax/sampling.py)."""
+    """How updates sample the replay: 'uniform', 'ere' (emphasise recent experience, see
+    sac_jax/sampling.py) or 'per' (proportional prioritised replay, see sac_jax/priority.py)."""
     ere_eta: float = 0.996
     """ERE's eta at the start of training (annealed to 1); smaller means more recent data."""
     ere_min_window: int = 5000
     """ERE's c_min: the fewest most-recent transitions an update samples from."""
+    per_alpha: float = 0.6
+    """PER's alpha, in [0, 1]: priorities are (|TD error| + eps)^alpha; 0 is uniform sampling."""
+    per_beta: float = 0.4
+    """PER's beta at the start of training, in [0, 1], annealed linearly to 1: the importance
+    weights (N P(i))^-beta undo the sampling's bias fully at 1."""
+    per_eps: float = 1e-6
+    """PER's eps, > 0: added to |TD error| so that no transition's priority falls to zero."""
     episode_length: int = 1000
     """Time limit of an episode; reaching it truncates (bootstraps) rather than terminates."""
     time_feature: bool = False

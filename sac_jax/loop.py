@@ -17,7 +17,7 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State
 
 from envs import wrappers
-from sac_jax import guard, normalizer, replay, sampling
+from sac_jax import guard, normalizer, priority, replay, sampling
 from sac_jax.agent import Agent, SACState, make_agent
 from sac_jax.config import TrainConfig
 from sac_jax.replay import ReplayState, Transition
@@ -29,6 +29,9 @@ class Carry(NamedTuple):
     buffer: ReplayState
     key: jax.Array
     env_steps: jax.Array  # () int32: transitions collected by this agent
+    # Prioritised replay's sum tree over the buffer's rows when replay_sampling is 'per'; None
+    # otherwise, which adds no arrays, so the checkpoints of other runs keep their layout.
+    priorities: priority.SumTree | None = None
 
 
 class EvalResult(NamedTuple):
@@ -85,6 +88,7 @@ def make_trainer(config: TrainConfig, env: Env, check_finite: bool = True) -> Tr
     agent = make_agent(sac, obs_size, action_size)
     schedule = make_schedule(config)
     n, k = config.num_envs, config.updates_per_step
+    prioritized = config.replay_sampling == "per"
 
     def init_one(key: jax.Array) -> Carry:
         key, key_agent, key_env = jax.random.split(key, 3)
@@ -96,6 +100,7 @@ def make_trainer(config: TrainConfig, env: Env, check_finite: bool = True) -> Tr
             buffer=replay.init(config.buffer_size, example),
             key=key,
             env_steps=jnp.zeros((), jnp.int32),
+            priorities=priority.init(config.buffer_size) if prioritized else None,
         )
 
     def collect(carry: Carry) -> Carry:
@@ -116,21 +121,25 @@ def make_trainer(config: TrainConfig, env: Env, check_finite: bool = True) -> Tr
         sac_state = carry.sac
         if sac.normalize_observations:
             sac_state = sac_state._replace(obs_stats=normalizer.update(sac_state.obs_stats, obs))
+        priorities = carry.priorities
+        if prioritized:  # new rows get the largest priority so far, so each is soon replayed
+            new_rows = replay.write_index(carry.buffer, n)
+            priorities = priority.set(priorities, new_rows, jnp.full((n,), priorities.max_priority))
         return Carry(
             sac=sac_state,
             env_state=env_state,
             buffer=replay.insert(carry.buffer, transition),
             key=key,
             env_steps=carry.env_steps + n,
+            priorities=priorities,
         )
 
     def prefill_one(carry: Carry) -> Carry:
         return jax.lax.fori_loop(0, schedule.prefill_steps, lambda _, c: collect(c), carry)
 
-    def train_step(carry: Carry, _) -> tuple[Carry, tuple[dict, jax.Array, jax.Array]]:
-        carry = collect(carry)
-        key, key_sample, key_update = jax.random.split(carry.key, 3)
-        # One draw of indices for all k updates of this step, then a scan over them.
+    def drawn_updates(carry: Carry, key_sample: jax.Array, key_update: jax.Array) -> tuple[Carry, dict]:
+        """The k updates of a step with uniform or ERE sampling: one draw of indices for all k
+        updates, then a scan over them."""
         if config.replay_sampling == "ere":
             eta = sampling.annealed_eta(config.ere_eta, carry.env_steps, config.total_steps)
             updates = carry.sac.step + jnp.arange(k, dtype=jnp.int32)
@@ -146,8 +155,37 @@ def make_trainer(config: TrainConfig, env: Env, check_finite: bool = True) -> Tr
             return agent.update(sac_state, batch, update_key)
 
         sac_state, metrics = jax.lax.scan(update_step, carry.sac, (batches, jax.random.split(key_update, k)))
+        return carry._replace(sac=sac_state), metrics
+
+    def prioritized_updates(carry: Carry, key_sample: jax.Array, key_update: jax.Array) -> tuple[Carry, dict]:
+        """The k updates of a step with prioritised replay. Each draws its own batch from the
+        priorities as the previous update left them, as in the paper, rather than one draw for all
+        k; the sampled rows then get the priority (|TD error| + eps)^alpha.
+        """
+        # beta rises to 1 on the same linear schedule as ERE's eta.
+        beta = sampling.annealed_eta(config.per_beta, carry.env_steps, config.total_steps)
+
+        def update_step(c, xs):
+            sac_state, tree = c
+            sample_key, update_key = xs
+            index, probability = priority.sample(tree, sample_key, sac.batch_size)
+            weights = priority.weights(probability, carry.buffer.size, beta)
+            batch = replay.take(carry.buffer, index)
+            sac_state, metrics, td_abs = agent.prioritized_update(sac_state, batch, weights, update_key)
+            tree = priority.set(tree, index, (td_abs + config.per_eps) ** config.per_alpha)
+            return (sac_state, tree), metrics
+
+        xs = (jax.random.split(key_sample, k), jax.random.split(key_update, k))
+        (sac_state, tree), metrics = jax.lax.scan(update_step, (carry.sac, carry.priorities), xs)
+        return carry._replace(sac=sac_state, priorities=tree), metrics
+
+    def train_step(carry: Carry, _) -> tuple[Carry, tuple[dict, jax.Array, jax.Array]]:
+        carry = collect(carry)
+        key, key_sample, key_update = jax.random.split(carry.key, 3)
+        updates = prioritized_updates if prioritized else drawn_updates
+        carry, metrics = updates(carry, key_sample, key_update)
         bad = guard.nonfinite_flags(metrics) if check_finite else None
-        return carry._replace(sac=sac_state, key=key), (jax.tree.map(jnp.mean, metrics), bad, carry.env_steps)
+        return carry._replace(key=key), (jax.tree.map(jnp.mean, metrics), bad, carry.env_steps)
 
     def train_chunk_one(carry: Carry) -> tuple[Carry, dict]:
         carry, (metrics, bad, steps) = jax.lax.scan(train_step, carry, None, length=schedule.chunk_steps)

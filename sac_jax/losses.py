@@ -39,11 +39,27 @@ def critic_loss(
     obs: jax.Array,
     action: jax.Array,
     target: jax.Array,
+    weights: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
-    """sum_i mean_B (Q_i(s, a) - y)^2, Spinning Up's loss_q (pseudocode line 13). Returns (loss, q)."""
+    """sum_i mean_B (Q_i(s, a) - y)^2, Spinning Up's loss_q (pseudocode line 13). Returns (loss, q).
+
+    `weights` (batch,) scale each sample's squared errors: prioritised replay's importance weights,
+    which undo the bias of sampling by priority. None is the unweighted loss, computed as before.
+    """
     q = critic_apply(critic_params, obs, action)  # (batch, n_critics)
-    loss = jnp.sum(jnp.mean((q - target[..., None]) ** 2, axis=0))
+    squared = (q - target[..., None]) ** 2
+    if weights is not None:
+        squared = weights[..., None] * squared
+    loss = jnp.sum(jnp.mean(squared, axis=0))
     return loss, q
+
+
+def value_loss(v: jax.Array, target: jax.Array, weights: jax.Array | None = None) -> jax.Array:
+    """mean_B (V(s) - y_v(s))^2, the value variant's V regression; `weights` as in `critic_loss`."""
+    squared = (v - target) ** 2
+    if weights is not None:
+        squared = weights * squared
+    return jnp.mean(squared)
 
 
 def actor_loss(

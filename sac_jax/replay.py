@@ -1,7 +1,8 @@
 """A fixed-capacity ring buffer that lives on the device as a pytree.
 
 Insertion writes the new rows at a wrapping index (O(rows inserted), never a copy of the whole buffer
-when the buffer is donated through `jit`), and sampling draws uniformly from the filled part only.
+when the buffer is donated through `jit`), and sampling draws uniformly from the filled part only
+(prioritised sampling keeps its priorities beside the buffer, in sac_jax/priority.py).
 """
 
 from __future__ import annotations
@@ -51,13 +52,19 @@ def nbytes(capacity: int, example: Transition) -> int:
     return sum(capacity * x.size * x.dtype.itemsize for x in jax.tree.leaves(example))
 
 
+def write_index(state: ReplayState, n: int) -> jax.Array:
+    """(n,) int32: the rows that the next `insert` of n rows writes (prioritised replay gives the
+    same rows their first priority)."""
+    return (state.insert_pos + jnp.arange(n, dtype=jnp.int32)) % capacity(state)
+
+
 def insert(state: ReplayState, rows: Transition) -> ReplayState:
     """Writes rows (n, ...) at the write index, wrapping around and overwriting the oldest rows."""
     cap = capacity(state)
     n = jax.tree.leaves(rows)[0].shape[0]
     if n > cap:
         raise ValueError(f"cannot insert {n} rows into a buffer of capacity {cap}")
-    index = (state.insert_pos + jnp.arange(n, dtype=jnp.int32)) % cap
+    index = write_index(state, n)
     data = jax.tree.map(lambda buf, x: buf.at[index].set(x.astype(buf.dtype)), state.data, rows)
     return ReplayState(
         data,
@@ -66,11 +73,16 @@ def insert(state: ReplayState, rows: Transition) -> ReplayState:
     )
 
 
+def take(state: ReplayState, index: jax.Array) -> Transition:
+    """The rows at `index` (int, any shape); leaves are (*index.shape, ...)."""
+    return jax.tree.map(lambda buf: buf[index], state.data)
+
+
 def sample(state: ReplayState, key: jax.Array, shape: int | tuple[int, ...]) -> Transition:
     """Uniform sample with replacement from the filled rows; leaves are (*shape, ...)."""
     shape = (shape,) if isinstance(shape, int) else tuple(shape)
     index = jax.random.randint(key, shape, 0, jnp.maximum(state.size, 1))
-    return jax.tree.map(lambda buf: buf[index], state.data)
+    return take(state, index)
 
 
 def sample_recent(
@@ -81,4 +93,4 @@ def sample_recent(
     window = jnp.clip(window, 1, jnp.maximum(state.size, 1))
     back = jax.random.randint(key, shape, 0, window)  # 0 = the newest row
     index = (state.insert_pos - 1 - back) % capacity(state)
-    return jax.tree.map(lambda buf: buf[index], state.data)
+    return take(state, index)

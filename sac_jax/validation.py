@@ -51,10 +51,15 @@ def validate(config: TrainConfig) -> None:
         value = getattr(config, name)
         if not isinstance(value, int) or value < 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be an integer >= 0, got {value!r}")
-    if config.replay_sampling not in ("uniform", "ere"):
-        raise ConfigError(f"--replay-sampling {config.replay_sampling!r} is unknown; use uniform or ere")
+    if config.replay_sampling not in ("uniform", "ere", "per"):
+        raise ConfigError(f"--replay-sampling {config.replay_sampling!r} is unknown; use uniform, ere or per")
     if not (math.isfinite(config.ere_eta) and 0 < config.ere_eta <= 1):
         raise ConfigError(f"--ere-eta must be in (0, 1], got {config.ere_eta!r}")
+    for name in ("per_alpha", "per_beta"):
+        value = getattr(config, name)
+        if not (isinstance(value, (int, float)) and 0 <= value <= 1):
+            raise ConfigError(f"--{name.replace('_', '-')} must be in [0, 1], got {value!r}")
+    _finite_positive("per-eps", config.per_eps)
     sac = config.sac
     _positive_int("batch-size", sac.batch_size)
     _positive_int("n-critics", sac.n_critics)

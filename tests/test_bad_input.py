@@ -110,10 +110,13 @@ CASES = [
     (
         "unknown replay sampling",
         "new",
-        [*PENDULUM, "--replay-sampling", "per"],
-        ["--replay-sampling", "uniform or ere"],
+        [*PENDULUM, "--replay-sampling", "prioritized"],
+        ["--replay-sampling 'prioritized'", "uniform, ere or per"],
     ),
     ("ERE eta above one", "new", [*PENDULUM, "--ere-eta", "1.5"], ["--ere-eta", "(0, 1]"]),
+    ("PER alpha above one", "new", [*PENDULUM, "--per-alpha", "1.5"], ["--per-alpha", "[0, 1]"]),
+    ("negative PER beta", "new", [*PENDULUM, "--per-beta", "-0.1"], ["--per-beta", "[0, 1]"]),
+    ("zero PER eps", "new", [*PENDULUM, "--per-eps", "0"], ["--per-eps", "> 0"]),
     ("unknown log-std mode", "new", [*PENDULUM, "--log-std-mode", "soft"], ["--log-std-mode"]),
     (
         "buffer beyond int32 indices",

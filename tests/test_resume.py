@@ -43,6 +43,25 @@ def test_a_run_split_in_two_is_the_uninterrupted_run(reference, tmp_path):
     assert second.env_steps == reference.env_steps
 
 
+def test_a_prioritized_run_split_in_two_is_the_uninterrupted_run(tmp_path):
+    """The sum tree is part of the checkpoint (and only of a PER run's); 2 chunks after the warm-up."""
+    short = dict(replay_sampling="per", total_steps=2000)
+    whole = run.start(runs.config(tmp_path / "whole", **short), console=QUIET)
+    first = run.start(runs.config(tmp_path / "run", **short), console=QUIET, should_stop=lambda c: c == 1)
+    assert first.stopped_by == "request" and first.env_steps[-1] == 1500
+    record = checkpoint.CheckpointStore(tmp_path / "run", create=False).read_record(1500)
+    assert any(".priorities" in spec["path"] for spec in record["specs"]["loop"])
+    second = run.resume(str(tmp_path / "run"), console=QUIET)
+    runs.assert_trees_equal(second.carry, whole.carry)
+    assert runs.progress_rows(tmp_path / "run") == runs.progress_rows(whole.run_dir)
+
+
+def test_a_uniform_checkpoint_holds_no_priorities(reference):
+    store = checkpoint.CheckpointStore(reference.run_dir, create=False)
+    specs = store.read_record(store.steps()[-1])["specs"]["loop"]
+    assert reference.carry.priorities is None and not any("priorities" in s["path"] for s in specs)
+
+
 def test_rows_written_after_the_last_checkpoint_are_replaced_not_repeated(reference, tmp_path):
     run_dir = tmp_path / "run"
     run.start(runs.config(run_dir), console=QUIET, should_stop=lambda chunk: chunk == 4)
