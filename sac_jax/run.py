@@ -156,6 +156,15 @@ def load_config(run_dir: str) -> TrainConfig:
         raise ConfigError(f"--resume {run_dir}: config.json does not match this sac-jax ({e})") from None
 
 
+def _with_defaults(saved: dict) -> dict:
+    """A checkpoint's config with fields added to sac-jax since it was written set to their
+    defaults (each new field's default is the behaviour from before it existed)."""
+    try:
+        return json.loads(json.dumps(to_dict(from_dict(saved))))
+    except TypeError:  # a field this version does not know: leave it to be reported as a difference
+        return saved
+
+
 def _config_differences(saved: dict, current: dict, prefix: str = "") -> list[str]:
     out = []
     for name in sorted(set(saved) | set(current)):
@@ -191,7 +200,9 @@ def load_run(run_dir: str, total_steps: int | None = None, console: Console | No
     finally:
         store.close()
     # Compared as JSON sees them: tuples come back from a checkpoint record as lists.
-    differences = _config_differences(record.get("config", {}), json.loads(json.dumps(to_dict(config))))
+    differences = _config_differences(
+        _with_defaults(record.get("config", {})), json.loads(json.dumps(to_dict(config)))
+    )
     if differences:
         raise CheckpointError(f"--resume {run_dir}: {'; '.join(differences[:3])}; restore config.json")
     return LoadedRun(config, job.trainer, carry, record)

@@ -240,3 +240,16 @@ def test_kill_9_at_random_moments_and_mid_write_loses_nothing_but_time(reference
     assert runs.progress_rows(run_dir) == runs.progress_rows(reference.run_dir)
     loaded = run.load_run(str(run_dir), console=QUIET)
     runs.assert_trees_equal(loaded.carry, reference.carry)
+
+
+def test_a_checkpoint_written_before_a_field_existed_resumes_with_its_default(tmp_path):
+    """Fields added to the config later default to the old behaviour, so older runs still resume."""
+    import json
+
+    run_dir = tmp_path / "run"
+    run.start(runs.config(run_dir), console=QUIET, should_stop=lambda chunk: chunk == 1)
+    (record_file,) = (run_dir / "checkpoints").glob("*/record/metadata")
+    record = json.loads(record_file.read_text())
+    del record["config"]["per_alpha"], record["config"]["sac"]["flatten_optimizer"]
+    record_file.write_text(json.dumps(record))
+    assert run.resume(str(run_dir), console=QUIET).stopped_by is None
