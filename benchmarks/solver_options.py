@@ -1,16 +1,19 @@
-"""What MuJoCo's constraint-solver options cost and buy in the project's MJX tasks.
+"""What the constraint solver's iteration limits cost and buy in the project's MJX tasks.
 
     python benchmarks/solver_options.py --task ant
-    python benchmarks/solver_options.py --task ant --variants 100,50 10,10 4,8 1,4 --envs 1024
+    python benchmarks/solver_options.py --task ant --variants 10,10 4,8 1,4 --envs 1024
 
-MJX runs the Newton solver in a `while_loop` (at most `iterations`) whose line search is a scan of
-exactly `ls_iterations` steps; under `vmap` the loop runs until every environment has converged.
-Gymnasium's XML files keep MuJoCo's defaults (100 and 50, tolerance 1e-8), which float32 rarely
-meets, so a batched step can pay for every iteration. For each variant this measures, from the same
-set of states visited by random actions under the XML's own options:
+Gymnasium's XML files keep MuJoCo's limits of 100 Newton iterations and 50 line-search steps; the
+project's tasks cap them (`envs/mjx_env.py`). MuJoCo C stops both loops once converged, but MJX runs
+the line search as a scan of exactly `ls_iterations` steps inside every Newton iteration, and under
+`vmap` the Newton `while_loop` runs until the slowest environment has converged, so the limits set
+the cost of a batched step. For each variant (the XML's limits first) this measures, from the same
+set of states visited by random actions under the XML's limits:
   * the time of one batched env step (frame skip included) at `--envs` environments;
-  * the error of one env step against the XML's options: max |qpos| and |qvel| differences, and
+  * the error of one env step against the XML's limits: max |qpos| and |qvel| differences, and
     the qvel difference relative to the qvel norm (median and max over states).
+A first row gives the float32 floor: the XML's limits from the same states with qpos and qvel
+moved by one float32 rounding (relative 2^-24, random signs), the size of error float32 itself makes.
 Prints a table last and writes JSON to benchmarks/results/.
 """
 
@@ -25,21 +28,28 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+import mujoco
 from mujoco import mjx
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import envs  # noqa: E402
+from envs.mjx_env import MjxEnv, gymnasium_asset  # noqa: E402
 from throughput import commit, device_name  # noqa: E402
 
 
-def make_env(task: str, iterations: int | None = None, ls_iterations: int | None = None):
+def xml_limits(task: str) -> tuple[int, int]:
+    """(iterations, ls_iterations) of the task's XML file, before the project's limits."""
+    opt = mujoco.MjModel.from_xml_path(gymnasium_asset(envs.make(task).xml_file)).opt
+    return int(opt.iterations), int(opt.ls_iterations)
+
+
+def make_env(task: str, iterations: int, ls_iterations: int):
     env = envs.make(task)
-    if iterations is not None:
-        env.mj_model.opt.iterations = iterations
-        env.mj_model.opt.ls_iterations = ls_iterations
-        env.sys = mjx.put_model(env.mj_model)
+    env.mj_model.opt.iterations = iterations
+    env.mj_model.opt.ls_iterations = ls_iterations
+    env.sys = mjx.put_model(env.mj_model)
     return env
 
 
@@ -89,7 +99,10 @@ def main() -> None:
     )
     parser.add_argument("--task", default="ant")
     parser.add_argument(
-        "--variants", nargs="*", default=["10,10", "4,8", "1,4"], help="iterations,ls_iterations pairs"
+        "--variants",
+        nargs="*",
+        default=[f"{MjxEnv.max_solver_iterations},{MjxEnv.max_ls_iterations}", "4,8", "1,4"],
+        help="iterations,ls_iterations pairs (default: the project's limits, then two lower ones)",
     )
     parser.add_argument("--envs", type=int, default=64, help="batch of the timed step")
     parser.add_argument("--states", type=int, default=16, help="rollouts whose states are compared")
@@ -97,30 +110,41 @@ def main() -> None:
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     args = parser.parse_args()
 
-    reference = make_env(args.task)
-    default = f"{reference.mj_model.opt.iterations},{reference.mj_model.opt.ls_iterations}"
+    xml = xml_limits(args.task)
+    reference = make_env(args.task, *xml)
     data = visited_states(reference, args.states, args.steps, 10, jax.random.PRNGKey(0))
     n = data.qpos.shape[0]
     action = jax.random.uniform(
         jax.random.PRNGKey(1), (n, reference.action_size), minval=reference.action_low, maxval=reference.action_high
     )
     expected = one_step(reference, data, action)
-    rows = []
-    for variant in [default, *[v for v in args.variants if v != default]]:
+
+    def errors(got) -> dict:
+        dqvel = np.abs(np.asarray(got.qvel - expected.qvel))
+        norm = np.maximum(np.linalg.norm(np.asarray(expected.qvel), axis=-1), 1e-6)
+        relative = np.linalg.norm(dqvel, axis=-1) / norm
+        return dict(
+            max_qpos_error=float(np.abs(np.asarray(got.qpos - expected.qpos)).max()),
+            max_qvel_error=float(dqvel.max()),
+            median_relative_qvel_error=float(np.median(relative)),
+            max_relative_qvel_error=float(relative.max()),
+        )
+
+    def rounded(x, key):  # x moved by one float32 rounding, with a random sign per entry
+        return x * (1 + jnp.sign(jax.random.normal(key, x.shape)) * 2.0**-24)
+
+    k1, k2 = jax.random.split(jax.random.PRNGKey(2))
+    perturbed = data.replace(qpos=rounded(data.qpos, k1), qvel=rounded(data.qvel, k2))
+    rows = [dict(variant="float32 floor", step_ms=None, **errors(one_step(reference, perturbed, action)))]
+    print(json.dumps(rows[-1]), flush=True)
+    for variant in [f"{xml[0]},{xml[1]}", *args.variants]:
         iterations, ls_iterations = map(int, variant.split(","))
         env = make_env(args.task, iterations, ls_iterations)
-        got = one_step(env, data, action)
-        dqvel = np.abs(np.asarray(got.qvel - expected.qvel))
-        relative = np.linalg.norm(dqvel, axis=-1) / np.maximum(np.linalg.norm(np.asarray(expected.qvel), axis=-1), 1e-6)
         rows.append(
             dict(
-                iterations=iterations,
-                ls_iterations=ls_iterations,
+                variant=f"iterations {iterations}, line search {ls_iterations}",
                 step_ms=round(step_seconds(env, args.envs) * 1e3, 3),
-                max_qpos_error=float(np.abs(np.asarray(got.qpos - expected.qpos)).max()),
-                max_qvel_error=float(dqvel.max()),
-                median_relative_qvel_error=float(np.median(relative)),
-                max_relative_qvel_error=float(relative.max()),
+                **errors(one_step(env, data, action)),
             )
         )
         print(json.dumps(rows[-1]), flush=True)
@@ -132,11 +156,15 @@ def main() -> None:
     with open(path, "w") as f:
         json.dump(dict(meta=meta, rows=rows), f, indent=2)
     print(f"\n{args.task}: one env step from {n} visited states on {meta['device']} (commit {meta['commit']})")
-    print(f"{'iterations':>10} {'ls':>4} {f'step ms ({args.envs} envs)':>18} {'max dqpos':>10} {'max dqvel':>10} {'rel dqvel median / max':>24}")
+    print(
+        f"{'variant':30} {f'step ms ({args.envs} envs)':>18} {'max dqpos':>10} {'max dqvel':>10} "
+        f"{'rel dqvel median / max':>24}"
+    )
     for r in rows:
+        ms = "-" if r["step_ms"] is None else f"{r['step_ms']:.2f}"
         print(
-            f"{r['iterations']:>10} {r['ls_iterations']:>4} {r['step_ms']:>18.2f} {r['max_qpos_error']:>10.2e} "
-            f"{r['max_qvel_error']:>10.2e} {r['median_relative_qvel_error']:>11.2e} / {r['max_relative_qvel_error']:.2e}"
+            f"{r['variant']:30} {ms:>18} {r['max_qpos_error']:>10.2e} {r['max_qvel_error']:>10.2e} "
+            f"{r['median_relative_qvel_error']:>11.2e} / {r['max_relative_qvel_error']:.2e}"
         )
 
 

@@ -6,7 +6,8 @@ steps the physics exactly as Gymnasium's `MujocoEnv.do_simulation` does: set ctr
 physics steps, then `rne_postconstraint` where contact forces are observed.
 
 Models are read from the XML files that the installed `gymnasium` package ships, so the bodies,
-joints, actuators and options are Gymnasium's own.
+joints, actuators and options are Gymnasium's own, with one exception: the constraint solver's
+iteration limits (see `MjxEnv.max_solver_iterations`).
 """
 
 from __future__ import annotations
@@ -40,11 +41,23 @@ class MjxEnv(Env):
     # Contact forces (cfrc_ext) are only filled in by rne_postconstraint, as in Gymnasium.
     observes_contact_forces: bool = False
     metric_names: tuple[str, ...] = ()
+    # Upper limits on the Newton solver's iterations and on its line search's (the XML files keep
+    # MuJoCo's 100 and 50). MuJoCo C stops both as soon as they converge, so the limits only cost
+    # time; MJX runs the line search as a scan of exactly `ls_iterations` steps, and under vmap
+    # runs the Newton loop until the slowest environment has converged. On Ant's visited states
+    # 10 and 10 give bit-identical steps to 100 and 50 in float32 (benchmarks/solver_options.py;
+    # 4 and 8 do not: relative velocity errors up to 4e-3), and the parity tests against
+    # Gymnasium hold with them in float64.
+    max_solver_iterations: int = 10
+    max_ls_iterations: int = 10
 
     def __init__(self):
         mjx_contacts.install()
         self.mj_model = mujoco.MjModel.from_xml_path(gymnasium_asset(self.xml_file))
         self.configure_model(self.mj_model)
+        opt = self.mj_model.opt
+        opt.iterations = min(opt.iterations, self.max_solver_iterations)
+        opt.ls_iterations = min(opt.ls_iterations, self.max_ls_iterations)
         self.sys = mjx.put_model(self.mj_model)
         self.init_qpos = np.array(self.mj_model.qpos0)
         self.init_qvel = np.zeros(self.mj_model.nv)
