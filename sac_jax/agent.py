@@ -55,7 +55,24 @@ def default_target_entropy(action_size: int) -> float:
     return -float(action_size)
 
 
-def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
+def make_agent(
+    config: SACConfig,
+    obs_size: int,
+    action_size: int,
+    axis_name: str | None = None,
+    noise_shards: int = 1,
+) -> Agent:
+    """The agent's pure functions for `config`.
+
+    `axis_name`: the update runs data-parallel over that mapped axis (shard_map or pmap), each
+    device holding an equal share of the batch. Every gradient is averaged over the axis
+    (jax.lax.pmean) before its optimiser, and so are the loss and Q metrics: the mean of equal
+    shards' batch means is the global batch mean, so all devices apply the update of the global
+    batch and keep identical states. Each device draws the policy noise of its own rows from
+    fold_in(key, axis_index) (distributions.sharded_normal); `noise_shards=N` without an axis draws
+    a global batch's noise in the same N blocks, which makes the one-device update on the global
+    batch equal to the N-device one. Neither set: the single-device arithmetic, unchanged.
+    """
     actor = Actor(action_size, config.hidden_sizes, config.activation, config.init, config.log_std_mode)
     critic = Critic(
         config.n_critics,
@@ -64,6 +81,7 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
         config.init,
         config.critic_layer_norm,
     )
+
     def make_opt(learning_rate: float) -> optax.GradientTransformation:
         opt = OPTIMIZERS[config.optimizer](learning_rate)
         return optax.flatten(opt) if config.flatten_optimizer else opt
@@ -74,6 +92,19 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
     target_entropy = (
         default_target_entropy(action_size) if config.target_entropy is None else float(config.target_entropy)
     )
+    noise = distributions.sharded_normal(noise_shards, axis_name)
+
+    def across(tree):
+        """The mean over the data-parallel axis; the identity on one device."""
+        return tree if axis_name is None else jax.lax.pmean(tree, axis_name)
+
+    def local(params):
+        """`params` as a per-device value, so that a gradient with respect to it is this device's
+        own. Inside shard_map a replicated input differentiated against per-device data gets the
+        *sum* of the devices' gradients (the transpose of the implicit broadcast); marked as
+        per-device first, each gradient is local and `across` takes the mean. The identity on one
+        device."""
+        return params if axis_name is None else jax.lax.pcast(params, axis_name, to="varying")
 
     def td_abs(q: jax.Array, target: jax.Array) -> jax.Array:
         """(batch,) mean over the Q networks of |Q_i(s, a) - y|, with the critics before the step:
@@ -116,8 +147,9 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
         if not config.autotune_alpha:
             return state.log_alpha, state.alpha_opt_state, {}
         alpha_loss, alpha_grad = jax.value_and_grad(losses.alpha_loss)(
-            state.log_alpha, log_prob, target_entropy
+            local(state.log_alpha), log_prob, target_entropy
         )
+        alpha_loss, alpha_grad = across((alpha_loss, alpha_grad))
         alpha_update, alpha_opt_state = alpha_opt.update(alpha_grad, state.alpha_opt_state, state.log_alpha)
         return optax.apply_updates(state.log_alpha, alpha_update), alpha_opt_state, {"alpha_loss": alpha_loss}
 
@@ -145,7 +177,9 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
 
         # 1. Critic.
         next_loc, next_log_std = actor.apply(state.actor_params, next_obs)
-        next_action, next_log_prob = distributions.sample_and_log_prob(next_loc, next_log_std, key_next)
+        next_action, next_log_prob = distributions.sample_and_log_prob(
+            next_loc, next_log_std, key_next, noise
+        )
         next_q = critic.apply(state.target_critic_params, next_obs, next_action)
         target = losses.soft_q_target(
             config.reward_scale * batch.reward,
@@ -156,8 +190,9 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
             config.discount,
         )
         (critic_loss, q), critic_grads = jax.value_and_grad(losses.critic_loss, has_aux=True)(
-            state.critic_params, critic.apply, obs, batch.action, target, weights
+            local(state.critic_params), critic.apply, obs, batch.action, target, weights
         )
+        critic_grads = across(critic_grads)
         critic_updates, critic_opt_state = critic_opt.update(
             critic_grads, state.critic_opt_state, state.critic_params
         )
@@ -165,7 +200,7 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
 
         # 2. Actor, against the updated critics.
         (actor_loss, log_prob), actor_grads = jax.value_and_grad(losses.actor_loss, has_aux=True)(
-            state.actor_params,
+            local(state.actor_params),
             actor.apply,
             critic_params,
             critic.apply,
@@ -173,7 +208,9 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
             alpha,
             key_actor,
             config.policy_l2,
+            noise=noise,
         )
+        actor_grads = across(actor_grads)
         actor_updates, actor_opt_state = actor_opt.update(
             actor_grads, state.actor_opt_state, state.actor_params
         )
@@ -194,13 +231,16 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
             obs_stats=state.obs_stats,
             step=state.step + 1,
         )
+        critic_loss, actor_loss, entropy, q_mean, target_q_mean = across(
+            (critic_loss, actor_loss, -jnp.mean(log_prob), jnp.mean(q), jnp.mean(target))
+        )
         metrics.update(
             critic_loss=critic_loss,
             actor_loss=actor_loss,
             alpha=alpha,
-            entropy=-jnp.mean(log_prob),
-            q_mean=jnp.mean(q),
-            target_q_mean=jnp.mean(target),
+            entropy=entropy,
+            q_mean=q_mean,
+            target_q_mean=target_q_mean,
         )
         return new_state, metrics, td_abs(q, target)
 
@@ -224,10 +264,19 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
 
         # The policy step, and the fresh action a~ it samples, which the V target reuses.
         (actor_loss, log_prob), actor_grads = jax.value_and_grad(losses.actor_loss, has_aux=True)(
-            state.actor_params, actor.apply, q_params, critic.apply, obs, alpha, key, config.policy_l2, True
+            local(state.actor_params),
+            actor.apply,
+            q_params,
+            critic.apply,
+            obs,
+            alpha,
+            key,
+            config.policy_l2,
+            True,
+            noise,
         )
         loc, log_std = actor.apply(state.actor_params, obs)
-        fresh_action, _ = distributions.sample_and_log_prob(loc, log_std, key)  # the same a~
+        fresh_action, _ = distributions.sample_and_log_prob(loc, log_std, key, noise)  # the same a~
         v_target = losses.value_target(critic.apply(q_params, obs, fresh_action), log_prob, alpha)
         next_v = value.apply(state.target_critic_params, next_obs)
         q_target = jax.lax.stop_gradient(
@@ -240,8 +289,9 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
             return q_loss + v_loss, (q_loss, v_loss, q)
 
         (_, (q_loss, v_loss, q)), critic_grads = jax.value_and_grad(value_losses, has_aux=True)(
-            state.critic_params
+            local(state.critic_params)
         )
+        critic_grads, actor_grads = across((critic_grads, actor_grads))
         critic_updates, critic_opt_state = critic_opt.update(
             critic_grads, state.critic_opt_state, state.critic_params
         )
@@ -264,14 +314,17 @@ def make_agent(config: SACConfig, obs_size: int, action_size: int) -> Agent:
             alpha_opt_state=alpha_opt_state,
             step=state.step + 1,
         )
+        q_loss, v_loss, actor_loss, entropy, q_mean, target_q_mean = across(
+            (q_loss, v_loss, actor_loss, -jnp.mean(log_prob), jnp.mean(q), jnp.mean(q_target))
+        )
         metrics.update(
             critic_loss=q_loss,
             value_loss=v_loss,
             actor_loss=actor_loss,
             alpha=alpha,
-            entropy=-jnp.mean(log_prob),
-            q_mean=jnp.mean(q),
-            target_q_mean=jnp.mean(q_target),
+            entropy=entropy,
+            q_mean=q_mean,
+            target_q_mean=target_q_mean,
         )
         return new_state, metrics, td_abs(q, q_target)
 

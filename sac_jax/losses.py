@@ -72,16 +72,17 @@ def actor_loss(
     key: jax.Array,
     l2: float = 0.0,
     first_q_only: bool = False,
+    noise: distributions.Noise = jax.random.normal,
 ) -> tuple[jax.Array, jax.Array]:
     """mean_B (alpha log pi(a~|s) - min_i Q_i(s, a~)), a~ reparameterised (pseudocode line 14),
     plus `policy_l2(l2)`. `first_q_only` uses Q_1 instead of the minimum, as Spinning Up's first
-    (V-network) SAC does.
+    (V-network) SAC does. `noise` draws a~'s Gaussian noise from `key` (distributions.sharded_normal).
 
     Only the policy is differentiated: the critic parameters are held under stop_gradient.
     Returns (loss, log_prob of a~).
     """
     loc, log_std = actor_apply(actor_params, obs)
-    action, log_prob = distributions.sample_and_log_prob(loc, log_std, key)
+    action, log_prob = distributions.sample_and_log_prob(loc, log_std, key, noise)
     q = critic_apply(jax.lax.stop_gradient(critic_params), obs, action)
     q_pi = q[..., 0] if first_q_only else jnp.min(q, axis=-1)
     loss = jnp.mean(alpha * log_prob - q_pi)
