@@ -110,6 +110,14 @@ class TrainConfig:
     one is also written at the end and when the run is interrupted."""
     keep_checkpoints: int = 2
     """Checkpoints kept in the run directory; older ones are deleted once a newer one is complete."""
+    devices: int | None = None
+    """Devices to train on: None uses every device (of every process, under jax.distributed); 1 is
+    the single-device program."""
+    device_mode: str = "data"
+    """How several devices share the run: 'data' (each device steps num_envs/N envs, keeps
+    buffer_size/N transitions and samples batch_size/N rows per update; gradients are averaged, so
+    every device holds the same agents) or 'seeds' (the num_seeds independent agents are split
+    across the devices)."""
     output_dir: str | None = None
     """Run directory; default runs/<env>-<timestamp>. It must not exist yet."""
     sac: SACConfig = dataclasses.field(default_factory=SACConfig)

@@ -4,6 +4,14 @@
 chunks only (for logging, evaluation and checkpoints). One chunk is a `lax.scan` over batched
 environment steps, each followed by `updates_per_step` gradient updates, with no host sync inside.
 Every array of the carry has a leading axis of size `num_seeds`.
+
+On several devices (`devices`, config.devices) the same functions run either data-parallel
+(device_mode 'data': shard_map over a mesh axis, each device stepping num_envs/N envs into its own
+replay shard of buffer_size/N rows and sampling batch_size/N rows per update, with the gradients
+averaged by agent.make_agent(axis_name=...)) or seed-parallel ('seeds': the seed axis of the carry
+is sharded over the devices and jit partitions the vmapped program). In data mode the carry's
+arrays are global: env states and replay rows are split along their row axis, device d holding
+block d; everything else (agent states, keys, counters, each shard's ring position) is replicated.
 """
 
 from __future__ import annotations
@@ -14,13 +22,19 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from brax.envs.base import Env, State
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 from envs import wrappers
 from sac_jax import guard, normalizer, priority, replay, sampling
 from sac_jax.agent import Agent, SACState, make_agent
 from sac_jax.config import TrainConfig
 from sac_jax.replay import ReplayState, Transition
+from sac_jax.validation import device_count
+
+AXIS = "devices"  # the mesh axis of several devices
 
 
 class Carry(NamedTuple):
@@ -74,30 +88,73 @@ class Trainer(NamedTuple):
     evaluate: Callable[[Carry, jax.Array], EvalResult]  # (num_seeds, 2) keys
     obs_size: int
     action_size: int
+    # The devices' mesh, None on one device; data_shards: the replay shards of a data-parallel
+    # run (1 otherwise), how the carry's replay rows are laid out (see `reshard_replay`).
+    mesh: Mesh | None = None
+    data_shards: int = 1
 
 
-def make_trainer(config: TrainConfig, env: Env, check_finite: bool = True) -> Trainer:
+def carry_specs(prioritized: bool = False) -> Carry:
+    """PartitionSpecs of a data-parallel carry: rows of env states and replay split over AXIS."""
+    rows = P(None, AXIS)  # (seeds, rows, ...)
+    return Carry(
+        sac=P(),
+        env_state=rows,
+        buffer=ReplayState(rows, P(), P()),
+        key=P(),
+        env_steps=P(),
+        priorities=P() if prioritized else None,
+    )
+
+
+def make_trainer(
+    config: TrainConfig, env: Env, check_finite: bool = True, devices: list | None = None
+) -> Trainer:
     """Builds the compiled pieces of a run of `config` on the unbatched environment `env`.
 
     `check_finite=False` drops the divergence guard (sac_jax.guard), to measure what it costs.
+    `devices`: the devices to train on; default the first config.devices of jax.devices() (all of
+    them when None). One device is the single-device program, unchanged.
     """
+    if devices is None:
+        devices = jax.devices()[: device_count(config)]
+    shards = len(devices) if config.device_mode == "data" else 1
+    axis = AXIS if shards > 1 else None
     sac = config.sac
     episode_env = wrap_for_training(env, config)
     train_env = wrappers.AutoReset(episode_env)
     obs_size, action_size = episode_env.observation_size, env.action_size
-    agent = make_agent(sac, obs_size, action_size)
+    agent = make_agent(sac, obs_size, action_size, axis_name=axis)
     schedule = make_schedule(config)
     n, k = config.num_envs, config.updates_per_step
+    # What one device holds and does of each agent's envs, replay and batch.
+    local_envs, local_buffer, local_batch = (
+        n // shards,
+        config.buffer_size // shards,
+        sac.batch_size // shards,
+    )
     prioritized = config.replay_sampling == "per"
+
+    def shard_index() -> jax.Array:
+        return jax.lax.axis_index(axis) if axis else jnp.zeros((), jnp.int32)
+
+    def own(key: jax.Array) -> jax.Array:
+        """This device's key for draws over its own rows; `key` itself on one device."""
+        return jax.random.fold_in(key, shard_index()) if axis else key
+
+    def own_rows(x: jax.Array) -> jax.Array:
+        """This device's block of a global (n, ...) array; `x` itself on one device."""
+        return jax.lax.dynamic_slice_in_dim(x, shard_index() * local_envs, local_envs) if axis else x
 
     def init_one(key: jax.Array) -> Carry:
         key, key_agent, key_env = jax.random.split(key, 3)
-        env_state = jax.vmap(train_env.reset)(jax.random.split(key_env, n))
+        # Device d resets envs [d n/N, (d+1) n/N) of the single-device run, with the same keys.
+        env_state = jax.vmap(train_env.reset)(own_rows(jax.random.split(key_env, n)))
         example = replay.transition_spec(obs_size, action_size)
         return Carry(
             sac=agent.init(key_agent),
             env_state=env_state,
-            buffer=replay.init(config.buffer_size, example),
+            buffer=replay.init(local_buffer, example),
             key=key,
             env_steps=jnp.zeros((), jnp.int32),
             priorities=priority.init(config.buffer_size) if prioritized else None,
@@ -105,9 +162,9 @@ def make_trainer(config: TrainConfig, env: Env, check_finite: bool = True) -> Tr
 
     def collect(carry: Carry) -> Carry:
         key, key_policy, key_random = jax.random.split(carry.key, 3)
-        obs = carry.env_state.obs  # (n, obs)
-        policy_action = agent.act(carry.sac, obs, key_policy)
-        random_action = jax.random.uniform(key_random, policy_action.shape, minval=-1.0, maxval=1.0)
+        obs = carry.env_state.obs  # (n, obs), this device's n/N rows when data-parallel
+        policy_action = agent.act(carry.sac, obs, own(key_policy))
+        random_action = jax.random.uniform(own(key_random), policy_action.shape, minval=-1.0, maxval=1.0)
         action = jnp.where(carry.env_steps < config.start_steps, random_action, policy_action)
         env_state = jax.vmap(train_env.step)(carry.env_state, action)
         truncation = env_state.info["truncation"]
@@ -119,12 +176,12 @@ def make_trainer(config: TrainConfig, env: Env, check_finite: bool = True) -> Tr
             terminal=env_state.done * (1.0 - truncation),
         )
         sac_state = carry.sac
-        if sac.normalize_observations:
-            sac_state = sac_state._replace(obs_stats=normalizer.update(sac_state.obs_stats, obs))
+        if sac.normalize_observations:  # with every device's observations
+            sac_state = sac_state._replace(obs_stats=normalizer.update(sac_state.obs_stats, obs, axis))
         priorities = carry.priorities
         if prioritized:  # new rows get the largest priority so far, so each is soon replayed
-            new_rows = replay.write_index(carry.buffer, n)
-            priorities = priority.set(priorities, new_rows, jnp.full((n,), priorities.max_priority))
+            new_rows = replay.write_index(carry.buffer, local_envs)
+            priorities = priority.set(priorities, new_rows, jnp.full((local_envs,), priorities.max_priority))
         return Carry(
             sac=sac_state,
             env_state=env_state,
@@ -144,11 +201,12 @@ def make_trainer(config: TrainConfig, env: Env, check_finite: bool = True) -> Tr
             eta = sampling.annealed_eta(config.ere_eta, carry.env_steps, config.total_steps)
             updates = carry.sac.step + jnp.arange(k, dtype=jnp.int32)
             windows = sampling.ere_windows(
-                carry.buffer.size, updates, eta, config.ere_min_window, config.episode_length
+                carry.buffer.size * shards, updates, eta, config.ere_min_window, config.episode_length
             )
-            batches = replay.sample_recent(carry.buffer, key_sample, (k, sac.batch_size), windows[:, None])
+            windows = -(-windows // shards)  # each shard's share of the global window
+            batches = replay.sample_recent(carry.buffer, own(key_sample), (k, local_batch), windows[:, None])
         else:
-            batches = replay.sample(carry.buffer, key_sample, (k, sac.batch_size))
+            batches = replay.sample(carry.buffer, own(key_sample), (k, local_batch))
 
         def update_step(sac_state, xs):
             batch, update_key = xs
@@ -212,15 +270,43 @@ def make_trainer(config: TrainConfig, env: Env, check_finite: bool = True) -> Tr
         (_, _, total, length), _ = jax.lax.scan(step, init, None, length=config.episode_length)
         return EvalResult(total, length)
 
+    common = dict(agent=agent, schedule=schedule, obs_size=obs_size, action_size=action_size)
+    init, prefill = jax.vmap(init_one), jax.vmap(prefill_one)
+    train_chunk, evaluate = jax.vmap(train_chunk_one), jax.vmap(evaluate_one)
+    if len(devices) == 1:
+        return Trainer(
+            init=jax.jit(init),
+            prefill=jax.jit(prefill, donate_argnums=0),
+            train_chunk=jax.jit(train_chunk, donate_argnums=0),
+            evaluate=jax.jit(evaluate),
+            **common,
+        )
+    mesh = Mesh(np.array(devices), (AXIS,))
+    if config.device_mode == "seeds":  # every array has a leading seed axis: split it
+        seeds = NamedSharding(mesh, P(AXIS))
+        return Trainer(
+            init=jax.jit(init, in_shardings=seeds, out_shardings=seeds),
+            prefill=jax.jit(prefill, in_shardings=seeds, out_shardings=seeds, donate_argnums=0),
+            train_chunk=jax.jit(train_chunk, in_shardings=seeds, out_shardings=seeds, donate_argnums=0),
+            evaluate=jax.jit(evaluate, in_shardings=seeds, out_shardings=seeds),
+            mesh=mesh,
+            **common,
+        )
+    specs = carry_specs(prioritized)
+
+    def sharded(f, in_specs, out_specs, **jit_options):
+        return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=in_specs, out_specs=out_specs), **jit_options)
+
+    # Metrics and evaluation results are the same on every device (the update averages them, and
+    # every device evaluates the same episodes with the same agent), hence replicated: P().
     return Trainer(
-        agent=agent,
-        schedule=schedule,
-        init=jax.jit(jax.vmap(init_one)),
-        prefill=jax.jit(jax.vmap(prefill_one), donate_argnums=0),
-        train_chunk=jax.jit(jax.vmap(train_chunk_one), donate_argnums=0),
-        evaluate=jax.jit(jax.vmap(evaluate_one)),
-        obs_size=obs_size,
-        action_size=action_size,
+        init=sharded(init, P(), specs),
+        prefill=sharded(prefill, (specs,), specs, donate_argnums=0),
+        train_chunk=sharded(train_chunk, (specs,), (specs, P()), donate_argnums=0),
+        evaluate=sharded(evaluate, (specs, P()), P()),
+        mesh=mesh,
+        data_shards=shards,
+        **common,
     )
 
 

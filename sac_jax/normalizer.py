@@ -22,12 +22,23 @@ def init(obs_size: int) -> RunningStats:
     return RunningStats(jnp.zeros((), jnp.float32), zeros, zeros)
 
 
-def update(stats: RunningStats, batch: jax.Array) -> RunningStats:
-    """Merges a batch (n, obs) into the statistics (Chan et al.'s parallel variance update)."""
+def update(stats: RunningStats, batch: jax.Array, axis_name: str | None = None) -> RunningStats:
+    """Merges a batch (n, obs) into the statistics (Chan et al.'s parallel variance update).
+
+    With `axis_name`, `batch` is one device's equal share of a batch split over that mapped axis:
+    the shards' moments are combined exactly (mean of the means; sum of each shard's squared
+    deviations plus its size times its mean's squared offset), so every device merges the same
+    global batch and the statistics stay identical across devices.
+    """
     batch = batch.reshape(-1, stats.mean.shape[-1])
     n = jnp.asarray(batch.shape[0], jnp.float32)
     batch_mean = jnp.mean(batch, axis=0)
     batch_m2 = jnp.sum((batch - batch_mean) ** 2, axis=0)
+    if axis_name is not None:
+        shard_mean = batch_mean
+        batch_mean = jax.lax.pmean(shard_mean, axis_name)
+        batch_m2 = jax.lax.psum(batch_m2 + n * (shard_mean - batch_mean) ** 2, axis_name)
+        n = jax.lax.psum(n, axis_name)
     total = stats.count + n
     delta = batch_mean - stats.mean
     mean = stats.mean + delta * (n / total)

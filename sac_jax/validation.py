@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 import os
 
+import jax
+
 import envs
 from sac_jax.agent import OPTIMIZERS
 from sac_jax.config import TrainConfig
@@ -105,6 +107,7 @@ def validate(config: TrainConfig) -> None:
             f"--learning-starts {config.learning_starts} exceeds --total-steps {config.total_steps}; "
             "lower the warm-up or train longer"
         )
+    check_devices(config)
     if config.output_dir is not None:
         check_new_dir(config.output_dir)
 
@@ -125,3 +128,46 @@ def check_new_dir(path: str) -> None:
         raise ConfigError(
             f"--output-dir {path} cannot be created: {ancestor} is not writable; choose another path"
         )
+
+
+def device_count(config: TrainConfig) -> int:
+    """The number of devices `config` trains on (None: every device JAX sees)."""
+    return jax.device_count() if config.devices is None else config.devices
+
+
+def check_devices(config: TrainConfig) -> None:
+    """--devices and --device-mode, and the sizes that must split evenly across the devices."""
+    if config.device_mode not in ("data", "seeds"):
+        raise ConfigError(f"--device-mode {config.device_mode!r} is unknown; use data or seeds")
+    if config.devices is not None:
+        _positive_int("devices", config.devices)
+        if config.devices > jax.device_count():
+            raise ConfigError(
+                f"--devices {config.devices} exceeds the {jax.device_count()} device(s) JAX sees; "
+                "pass at most that many"
+            )
+    n = device_count(config)
+    if n == 1:
+        return
+    if config.device_mode == "seeds":
+        if config.num_seeds % n:
+            raise ConfigError(
+                f"--num-seeds {config.num_seeds} does not split across {n} devices in --device-mode "
+                f"seeds; use a multiple of {n} or other --devices"
+            )
+        return
+    if config.replay_sampling == "per":
+        raise ConfigError(
+            "--replay-sampling per runs on one device only; use uniform or ere with several devices, "
+            "or --devices 1"
+        )
+    for name, value in (
+        ("num-envs", config.num_envs),
+        ("buffer-size", config.buffer_size),
+        ("batch-size", config.sac.batch_size),
+    ):
+        if value % n:
+            raise ConfigError(
+                f"--{name} {value} does not split across {n} devices in --device-mode data; "
+                f"use a multiple of {n} or other --devices"
+            )

@@ -73,6 +73,58 @@ def update() -> dict:
     return out
 
 
+SMALL = dict(
+    env="pendulum",
+    num_envs=4,
+    total_steps=600,
+    start_steps=300,
+    learning_starts=200,
+    eval_every=200,
+    episode_length=50,
+    buffer_size=1000,
+    eval_episodes=2,
+)
+
+
+def _replicas_equal(tree) -> None:
+    """Every device's copy of every array of `tree` is bit-for-bit the same."""
+    for leaf in jax.tree.leaves(tree):
+        first = np.asarray(leaf.addressable_shards[0].data)
+        for shard in leaf.addressable_shards[1:]:
+            np.testing.assert_array_equal(np.asarray(shard.data), first)
+
+
+def trainer(mode: str = "data", sampling: str = "uniform") -> dict:
+    """Two chunks of a 2-seed pendulum run on every device: finite metrics, and in data mode the
+    agents (parameters, optimiser states, normaliser) the same on every device."""
+    import envs
+    from sac_jax.config import SACConfig, TrainConfig
+    from sac_jax.loop import make_trainer, seed_keys
+
+    sac = SACConfig(hidden_sizes=(8,), batch_size=16, normalize_observations=True)
+    seeds = 2 if mode == "data" else jax.device_count()
+    config = TrainConfig(**SMALL, num_seeds=seeds, device_mode=mode, replay_sampling=sampling, sac=sac)
+    t = make_trainer(config, envs.make("pendulum"))
+    carry = t.prefill(t.init(seed_keys(0, seeds)))
+    for _ in range(t.schedule.num_chunks):
+        carry, metrics = t.train_chunk(carry)
+        for name, value in metrics.items():
+            assert np.all(np.isfinite(np.asarray(value))), name
+    result = t.evaluate(carry, jax.random.split(jax.random.PRNGKey(1), seeds))
+    assert np.all(np.isfinite(np.asarray(result.episode_return)))
+    assert carry.env_state.obs.shape == (seeds, 4, 3) and carry.buffer.data.obs.shape == (seeds, 1000, 3)
+    if mode == "data":
+        _replicas_equal(carry.sac)
+        assert carry.env_state.obs.sharding.spec[1] == "devices"
+        assert int(np.asarray(carry.buffer.size)[0]) == 600 // jax.device_count()  # rows per shard
+        counts = np.asarray(carry.sac.obs_stats.count)
+        assert counts[0] == 600, counts  # the normaliser saw every device's observations
+    else:
+        assert carry.sac.log_alpha.sharding.spec[0] == "devices"  # one seed per device
+        assert len(carry.sac.log_alpha.sharding.device_set) == jax.device_count()
+    return {"critic_loss": float(np.mean(metrics["critic_loss"]))}
+
+
 if __name__ == "__main__":
     case, *args = sys.argv[1:]
     print(json.dumps({case: globals()[case](*args)}))

@@ -6,12 +6,17 @@ The cases that need several devices run in a fresh process with XLA_FLAGS giving
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
 import sys
 
+import pytest
 import runs
+
+from sac_jax import validation
+from sac_jax.config import SACConfig, TrainConfig
 
 CASES = os.path.join(runs.ROOT, "tests", "multidevice_cases.py")
 
@@ -35,3 +40,35 @@ def test_update_on_four_devices_is_the_update_of_the_global_batch():
     """Both algorithms, three updates: every parameter, Adam moment and metric within rtol 1e-5."""
     losses = run_case("update")
     assert set(losses) == {"twin_q", "value"}
+
+
+@pytest.mark.parametrize("mode, sampling", [("data", "uniform"), ("data", "ere"), ("seeds", "uniform")])
+def test_a_short_pendulum_run_on_four_devices(mode, sampling):
+    """Data mode: finite metrics and the same agents on every device (checked in the case)."""
+    result = run_case("trainer", mode, sampling)
+    assert result["critic_loss"] > 0
+
+
+FOUR = TrainConfig(env="pendulum", num_envs=8, buffer_size=1000, sac=SACConfig(batch_size=64))
+
+
+@pytest.mark.parametrize(
+    "changes, fragments",
+    [
+        (dict(num_envs=6), ["--num-envs 6 does not split across 4 devices", "multiple of 4"]),
+        (dict(buffer_size=1001), ["--buffer-size 1001"]),
+        (dict(sac=SACConfig(batch_size=66)), ["--batch-size 66"]),
+        (dict(replay_sampling="per"), ["--replay-sampling per runs on one device", "--devices 1"]),
+        (dict(device_mode="seeds", num_seeds=3), ["--num-seeds 3", "--device-mode seeds"]),
+        (dict(device_mode="model"), ["--device-mode 'model' is unknown", "data or seeds"]),
+        (dict(devices=0), ["--devices must be a positive integer"]),
+        (dict(devices=5), ["--devices 5 exceeds the 4 device(s)"]),
+    ],
+)
+def test_sizes_that_do_not_split_across_the_devices_are_one_line_errors(changes, fragments, monkeypatch):
+    monkeypatch.setattr(validation.jax, "device_count", lambda: 4)
+    validation.validate(FOUR)  # the unchanged config is fine on 4 devices
+    with pytest.raises(validation.ConfigError) as error:
+        validation.validate(dataclasses.replace(FOUR, **changes))
+    message = str(error.value)
+    assert "\n" not in message and all(f in message for f in fragments), message
