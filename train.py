@@ -68,21 +68,22 @@ def _without(flag: str, argv: list[str]) -> list[str]:
     return out
 
 
-def _parse_resume(argv: list[str]) -> tuple[str, int | None]:
+def _parse_resume(argv: list[str]) -> tuple[str, int | None, int | None]:
     parser = argparse.ArgumentParser(add_help=False)
     parser.add_argument("--resume")
     parser.add_argument("--total-steps", type=int)
+    parser.add_argument("--devices", type=int)
     try:
         known, rest = parser.parse_known_args(argv)
     except SystemExit:
-        _fail("--resume takes a run directory and optionally --total-steps N (an integer)")
+        _fail("--resume takes a run directory and optionally --total-steps N and --devices N (integers)")
     if rest:
         flag = next((a for a in rest if a.startswith("-")), rest[0])
         _fail(
             f"{flag} cannot be combined with --resume: a resumed run keeps its config.json; "
-            "only --total-steps may change"
+            "only --total-steps and --devices may change"
         )
-    return known.resume, known.total_steps
+    return known.resume, known.total_steps, known.devices
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -113,8 +114,8 @@ def main(argv: list[str] | None = None) -> None:
 
     try:
         if known.resume is not None:
-            run_dir, total_steps = _parse_resume(argv)
-            result = run.resume(run_dir, total_steps)
+            run_dir, total_steps, devices = _parse_resume(argv)
+            result = run.resume(run_dir, total_steps, devices=devices)
         else:
             default = named(known.preset or known.env, known.env)
             result = run.start(_parse_config(_without("--preset", argv), default))

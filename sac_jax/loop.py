@@ -310,6 +310,62 @@ def make_trainer(
     )
 
 
+def place(trainer: Trainer, carry: Carry) -> Carry:
+    """`carry` (host or single-device arrays, e.g. read from a checkpoint) laid out on the
+    trainer's devices: data mode's env and replay rows split, seed mode's seeds split."""
+    if trainer.mesh is None:
+        return carry
+    if trainer.data_shards == 1:
+        specs = jax.tree.map(lambda _: P(AXIS), carry)
+    else:
+        specs = carry_specs(carry.priorities is not None)
+    shardings = jax.tree.map(lambda spec: NamedSharding(trainer.mesh, spec), specs)
+    return jax.device_put(carry, shardings)
+
+
+def reshard_replay(buffer: ReplayState, old_shards: int, new_shards: int) -> ReplayState:
+    """A replay buffer of `old_shards` ring shards re-split into `new_shards` (host arrays, leading
+    seed axis). Shard d of N holds global rows [d B/N, (d+1) B/N), each a ring with the same write
+    position. The filled rows are read oldest first (each shard's ring from its oldest row, the
+    shards interleaved), the oldest R mod M of the R rows are dropped so the rest split evenly, and
+    shard e of M gets every M-th row from the e-th on, oldest first, from its row 0. The stored
+    transitions are kept (all but at most M - 1 of the oldest), in the order in which they would
+    be overwritten; which shard holds which one, and so what a later sample draws, is re-split.
+    """
+    if old_shards == new_shards:
+        return buffer
+    data = jax.tree.map(np.asarray, buffer.data)
+    positions, sizes = np.asarray(buffer.insert_pos), np.asarray(buffer.size)
+    capacity = jax.tree.leaves(data)[0].shape[1]
+    old_cap, new_cap = capacity // old_shards, capacity // new_shards
+    rows, new_pos, new_size = [], [], []
+    for position, size in zip(positions, sizes, strict=True):
+        local = (position - size + np.arange(size)) % old_cap  # (size,) oldest first
+        oldest_first = (local[:, None] + old_cap * np.arange(old_shards)[None, :]).reshape(-1)
+        per_shard = len(oldest_first) // new_shards
+        kept = oldest_first[len(oldest_first) - per_shard * new_shards :]
+        index = np.zeros(capacity, np.int64)  # target row -> source row; unfilled rows read row 0
+        filled = np.zeros(capacity, bool)
+        for e in range(new_shards):
+            index[e * new_cap : e * new_cap + per_shard] = kept[e::new_shards]
+            filled[e * new_cap : e * new_cap + per_shard] = True
+        rows.append((index, filled))
+        new_pos.append(per_shard % new_cap)
+        new_size.append(per_shard)
+
+    def move(leaf: np.ndarray) -> np.ndarray:
+        out = np.zeros_like(leaf)
+        for s, (index, filled) in enumerate(rows):
+            out[s][filled] = leaf[s][index[filled]]
+        return out
+
+    return ReplayState(
+        jax.tree.map(move, data),
+        np.asarray(new_pos, positions.dtype),
+        np.asarray(new_size, sizes.dtype),
+    )
+
+
 def seed_keys(seed: int, num_seeds: int) -> jax.Array:
     """(num_seeds, 2) keys: agent i is seeded with seed + i, so any agent can be rerun alone.
 

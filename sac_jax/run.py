@@ -33,12 +33,14 @@ from sac_jax import guard, replay, resources
 from sac_jax.checkpoint import CheckpointError, CheckpointStore
 from sac_jax.config import TrainConfig, from_dict, to_dict
 from sac_jax.logger import RunLogger
-from sac_jax.loop import Carry, Trainer, make_trainer, seed_keys
+from sac_jax.loop import Carry, Trainer, make_trainer, place, reshard_replay, seed_keys
 from sac_jax.plotting import plot_curves, read_curve
 from sac_jax.validation import ConfigError, check_new_dir, validate
 
 # Fields that a resumed run may change: they set where the run ends, not what it computes.
-RESUMABLE_CHANGES = ("total_steps",)
+# Fields that a resumed run may change: they set where the run ends, or on how many devices it
+# runs (a checkpoint is stored in its device-independent form; see `load_run`).
+RESUMABLE_CHANGES = ("total_steps", "devices")
 
 
 class RunResult(NamedTuple):
@@ -91,6 +93,13 @@ def _stop_on_signals() -> Iterator[_StopRequest]:
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+
+
+def _devices(config: TrainConfig, trainer: Trainer) -> str:
+    platform = jax.devices()[0].platform
+    if trainer.mesh is None:
+        return platform
+    return f"{trainer.mesh.size} {platform} devices ({config.device_mode} mode)"
 
 
 class _Job(NamedTuple):
@@ -183,12 +192,27 @@ class LoadedRun(NamedTuple):
     record: dict  # the checkpoint's record: env_steps, chunk, wall_time, config, ...
 
 
-def load_run(run_dir: str, total_steps: int | None = None, console: Console | None = None) -> LoadedRun:
-    """The last complete checkpoint of a run directory, checked against its config.json."""
+def load_run(
+    run_dir: str,
+    total_steps: int | None = None,
+    console: Console | None = None,
+    devices: int | None = None,
+) -> LoadedRun:
+    """The last complete checkpoint of a run directory, checked against its config.json, laid out
+    on this run's devices (`devices`: another device count than config.json's).
+
+    A checkpoint holds the carry's global arrays, which have the same shapes on any number of
+    devices: agent states, keys and counters are kept exactly, and so are the env states (device
+    d of N steps envs [d n/N, (d+1) n/N), the single-device order). Only the replay is laid out by
+    device count, one ring per data-parallel device; on another count it is re-split
+    (`loop.reshard_replay`), and the continuation draws other random numbers than the original
+    device count would have."""
     console = console or Console(stderr=True)
     config = load_config(run_dir)
     if total_steps is not None:
         config = dataclasses.replace(config, total_steps=total_steps)
+    if devices is not None:
+        config = dataclasses.replace(config, devices=devices)
     validate(dataclasses.replace(config, output_dir=None))
     store = CheckpointStore(run_dir, keep=config.keep_checkpoints, create=False)
     try:
@@ -199,6 +223,11 @@ def load_run(run_dir: str, total_steps: int | None = None, console: Console | No
         carry, record = _restore_latest(store, steps, job.carry_shapes, console)
     finally:
         store.close()
+    saved_shards = record.get("data_shards", 1)
+    if saved_shards != job.trainer.data_shards:
+        buffer = reshard_replay(jax.device_get(carry.buffer), saved_shards, job.trainer.data_shards)
+        carry = carry._replace(buffer=buffer)
+    carry = place(job.trainer, carry)
     # Compared as JSON sees them: tuples come back from a checkpoint record as lists.
     differences = _config_differences(
         _with_defaults(record.get("config", {})), json.loads(json.dumps(to_dict(config)))
@@ -213,17 +242,19 @@ def resume(
     total_steps: int | None = None,
     console: Console | None = None,
     should_stop: Callable[[int], bool] | None = None,
+    devices: int | None = None,
 ) -> RunResult:
-    """Continues the run in `run_dir` from its last complete checkpoint (optionally for longer)."""
+    """Continues the run in `run_dir` from its last complete checkpoint (optionally for longer, or
+    on another number of devices)."""
     console = console or Console(stderr=True)
-    loaded = load_run(run_dir, total_steps, console)
+    loaded = load_run(run_dir, total_steps, console, devices)
     config, record = loaded.config, loaded.record
     if record["chunk"] >= loaded.trainer.schedule.num_chunks:
         raise ConfigError(
             f"--resume {run_dir}: the run is complete at {record['env_steps']:,} env steps; "
             f"pass --total-steps above {config.total_steps:,} to train longer"
         )
-    if total_steps is not None:
+    if (total_steps is not None or devices is not None) and jax.process_index() == 0:
         _write_json_atomically(os.path.join(run_dir, "config.json"), to_dict(config))
     job = _Job(config, loaded.trainer, jax.eval_shape(lambda: loaded.carry))
     return _train(job, run_dir, (loaded.carry, record), console, should_stop)
@@ -260,7 +291,7 @@ def _train(
     console.print(
         f"[bold]{config.env}[/]: obs {trainer.obs_size}, actions {trainer.action_size}, "
         f"{config.num_seeds} seed(s) x {config.num_envs} envs, replay {config.buffer_size:,} "
-        f"transitions = {buffer_gib:.3f} GiB on {jax.devices()[0].platform}; run dir {run_dir}"
+        f"transitions = {buffer_gib:.3f} GiB on {_devices(config, trainer)}; run dir {run_dir}"
     )
 
     if restored is None:
@@ -297,6 +328,7 @@ def _train(
             env_steps=env_steps,
             wall_time=elapsed(),
             rows=list(logger.rows),
+            data_shards=trainer.data_shards,
         )
         store.save(env_steps, carry, record)
         saved_chunk = chunk

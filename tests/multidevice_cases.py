@@ -125,6 +125,43 @@ def trainer(mode: str = "data", sampling: str = "uniform") -> dict:
     return {"critic_loss": float(np.mean(metrics["critic_loss"]))}
 
 
+def _rows(buffer) -> np.ndarray:
+    """The filled replay rows of seed 0, sorted: the stored transitions regardless of which shard
+    and ring row holds them (an unfilled row is all zeros; no pendulum transition is)."""
+    data = jax.device_get(buffer.data)
+    table = np.concatenate([np.asarray(x[0]).reshape(x.shape[1], -1) for x in jax.tree.leaves(data)], axis=1)
+    table = table[np.any(table != 0, axis=1)]
+    return table[np.lexsort(table.T[::-1])]
+
+
+def checkpoint(run_dir: str) -> dict:
+    """A data-parallel run on 4 devices, stopped after one chunk, is loaded on 4, 2 and 1 devices
+    and resumed on 2: agents, keys and env states are kept exactly; the replay keeps every stored
+    transition, re-split across the shards."""
+    from rich.console import Console
+
+    from sac_jax import run
+    from tests import runs
+
+    quiet = Console(stderr=True, quiet=True)
+    run.start(runs.config(run_dir, total_steps=2000), console=quiet, should_stop=lambda chunk: chunk == 1)
+    saved = run.load_run(run_dir, console=quiet)
+    assert saved.trainer.data_shards == 4 and saved.record["data_shards"] == 4
+    out = {}
+    for devices in (2, 1):
+        loaded = run.load_run(run_dir, console=quiet, devices=devices)
+        assert loaded.trainer.data_shards == (devices if devices > 1 else 1)
+        for name in ("sac", "env_state", "key", "env_steps"):
+            _assert_close(getattr(loaded.carry, name), getattr(saved.carry, name), rtol=0, atol=0)
+        assert np.array_equal(_rows(loaded.carry.buffer), _rows(saved.carry.buffer))
+        assert int(np.asarray(loaded.carry.buffer.size)[0]) == 1500 // devices
+    result = run.resume(run_dir, console=quiet, devices=2)
+    assert result.stopped_by is None and result.env_steps[-1] == 2000
+    assert np.all(np.isfinite(result.eval_returns))
+    out["returns"] = result.eval_returns[:, 0].tolist()
+    return out
+
+
 if __name__ == "__main__":
     case, *args = sys.argv[1:]
     print(json.dumps({case: globals()[case](*args)}))

@@ -72,3 +72,10 @@ def test_sizes_that_do_not_split_across_the_devices_are_one_line_errors(changes,
         validation.validate(dataclasses.replace(FOUR, **changes))
     message = str(error.value)
     assert "\n" not in message and all(f in message for f in fragments), message
+
+
+@pytest.mark.slow  # about 65 s on a 2-core CPU: a 4-device run, then loads on 2 and 1 devices
+def test_a_checkpoint_of_four_devices_resumes_on_two_and_loads_on_one(tmp_path):
+    """Agents, keys and env states are kept exactly; the replay keeps every stored transition."""
+    result = run_case("checkpoint", str(tmp_path / "run"))
+    assert len(result["returns"]) == 3
