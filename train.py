@@ -86,6 +86,25 @@ def _parse_resume(argv: list[str]) -> tuple[str, int | None, int | None]:
     return known.resume, known.total_steps, known.devices
 
 
+def _initialize_distributed() -> None:
+    """jax.distributed.initialize() when a launcher asks for several processes: JAX_COORDINATOR_ADDRESS
+    (with JAX_NUM_PROCESSES and JAX_PROCESS_ID), or a SLURM job of several tasks, which JAX reads
+    itself. A single process is left alone."""
+    import os
+
+    import jax
+
+    if os.environ.get("JAX_COORDINATOR_ADDRESS"):
+        count, index = os.environ.get("JAX_NUM_PROCESSES"), os.environ.get("JAX_PROCESS_ID")
+        jax.distributed.initialize(
+            os.environ["JAX_COORDINATOR_ADDRESS"],
+            None if count is None else int(count),
+            None if index is None else int(index),
+        )
+    elif int(os.environ.get("SLURM_NTASKS", "1")) > 1:
+        jax.distributed.initialize()
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     pre = argparse.ArgumentParser(add_help=False)
@@ -105,6 +124,7 @@ def main(argv: list[str] | None = None) -> None:
         except envs.UnknownEnvError as e:
             _fail(f"--env: {e}")
 
+    _initialize_distributed()
     from sac_jax import run
     from sac_jax.presets import SETTINGS, named
     from sac_jax.validation import ConfigError

@@ -85,6 +85,13 @@ class CheckpointStore:
             enable_async_checkpointing=False,
             create=create,
             cleanup_tmp_directories=True,
+            # Under jax.distributed each process reads (and process 0 alone writes) on its own,
+            # with host arrays gathered beforehand: no barrier with the other processes.
+            multiprocessing_options=ocp.options.MultiprocessingOptions(
+                primary_host=jax.process_index(), active_processes={jax.process_index()}
+            )
+            if jax.process_count() > 1
+            else ocp.options.MultiprocessingOptions(),
         )
         self._manager = ocp.CheckpointManager(self.directory, options=options)
 

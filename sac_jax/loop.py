@@ -299,11 +299,14 @@ def make_trainer(
 
     # Metrics and evaluation results are the same on every device (the update averages them, and
     # every device evaluates the same episodes with the same agent), hence replicated: P().
+    init_sharded, evaluate_sharded = sharded(init, P(), specs), sharded(evaluate, (specs, P()), P())
+    replicated = NamedSharding(mesh, P())
     return Trainer(
-        init=sharded(init, P(), specs),
+        # Keys made on the host become global arrays, so the same call works under jax.distributed.
+        init=lambda keys: init_sharded(jax.device_put(keys, replicated)),
         prefill=sharded(prefill, (specs,), specs, donate_argnums=0),
         train_chunk=sharded(train_chunk, (specs,), (specs, P()), donate_argnums=0),
-        evaluate=sharded(evaluate, (specs, P()), P()),
+        evaluate=lambda carry, keys: evaluate_sharded(carry, jax.device_put(keys, replicated)),
         mesh=mesh,
         data_shards=shards,
         **common,

@@ -19,12 +19,14 @@ import json
 import math
 import os
 import signal
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from typing import NamedTuple
 
 import jax
 import numpy as np
+from jax.experimental import multihost_utils
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -130,17 +132,20 @@ def start(
 ) -> RunResult:
     """Trains `config` from scratch in a new run directory. `should_stop(chunk)` is for tests."""
     console = console or Console(stderr=True)
-    validate(config)
+    primary = jax.process_index() == 0  # under jax.distributed only process 0 writes the run dir
+    validate(config if primary else dataclasses.replace(config, output_dir=None))
     run_dir = config.output_dir or default_run_dir(config)
-    check_new_dir(run_dir)
+    if primary:
+        check_new_dir(run_dir)
     job = _build(config)
-    try:
-        os.makedirs(run_dir)
-    except OSError as e:
-        raise ConfigError(
-            f"--output-dir {run_dir} cannot be created ({e.strerror}); choose a writable path"
-        ) from None
-    _write_json_atomically(os.path.join(run_dir, "config.json"), to_dict(config))
+    if primary:
+        try:
+            os.makedirs(run_dir)
+        except OSError as e:
+            raise ConfigError(
+                f"--output-dir {run_dir} cannot be created ({e.strerror}); choose a writable path"
+            ) from None
+        _write_json_atomically(os.path.join(run_dir, "config.json"), to_dict(config))
     return _train(job, run_dir, None, console, should_stop)
 
 
@@ -294,13 +299,16 @@ def _train(
         f"transitions = {buffer_gib:.3f} GiB on {_devices(config, trainer)}; run dir {run_dir}"
     )
 
+    # Processes other than 0 (under jax.distributed) log into a scratch directory of their own.
+    primary = jax.process_index() == 0
+    log_dir = run_dir if primary else tempfile.mkdtemp(prefix="sac-jax-process-")
     if restored is None:
         first_chunk, wall_offset = 0, 0.0
-        logger = RunLogger(run_dir, seeds)
+        logger = RunLogger(log_dir, seeds)
     else:
         carry, record = restored
         first_chunk, wall_offset = record["chunk"], record["wall_time"]
-        logger = RunLogger(run_dir, seeds, resume=(*record["rows"], record["env_steps"]))
+        logger = RunLogger(log_dir, seeds, resume=(*record["rows"], record["env_steps"]))
         console.print(f"resuming from the checkpoint at {record['env_steps']:,} env steps")
     start_time = time.perf_counter()
 
@@ -315,7 +323,7 @@ def _train(
         logger.log_system(env_steps, elapsed(), resources.usage())
         return float(result.episode_return.mean())
 
-    store = CheckpointStore(run_dir, keep=config.keep_checkpoints)
+    store = CheckpointStore(run_dir, keep=config.keep_checkpoints) if primary else None
     saved_chunk = first_chunk if restored is not None else None
 
     def save(chunk: int) -> None:
@@ -330,12 +338,16 @@ def _train(
             rows=list(logger.rows),
             data_shards=trainer.data_shards,
         )
-        store.save(env_steps, carry, record)
+        # Several processes: every one takes part in gathering the global arrays; process 0 writes.
+        whole = multihost_utils.process_allgather(carry, tiled=True) if jax.process_count() > 1 else carry
+        if store is not None:
+            store.save(env_steps, whole, record)
         saved_chunk = chunk
 
     try:
         with _stop_on_signals() as stop_request, contextlib.ExitStack() as cleanup:
-            cleanup.callback(store.close)
+            if store is not None:
+                cleanup.callback(store.close)
             cleanup.callback(logger.close)
             if restored is None:
                 carry = trainer.prefill(trainer.init(seed_keys(config.seed, config.num_seeds)))
@@ -392,8 +404,8 @@ def _train(
             finally:
                 logger.flush()
                 plot_curves(
-                    [(config.env, os.path.join(run_dir, "progress.csv"))],
-                    os.path.join(run_dir, "curve.png"),
+                    [(config.env, os.path.join(log_dir, "progress.csv"))],
+                    os.path.join(log_dir, "curve.png"),
                     title=config.env,
                 )
 
@@ -412,7 +424,7 @@ def _train(
         )
     else:
         console.print(f"done: {steps_done:,} env steps in {elapsed():.1f} s; results in {run_dir}")
-    history_steps, returns = read_curve(os.path.join(run_dir, "progress.csv"))
+    history_steps, returns = read_curve(os.path.join(log_dir, "progress.csv"))
     return RunResult(run_dir, [int(s) for s in history_steps], returns.T, carry, stop_request.signal_name)
 
 

@@ -162,6 +162,23 @@ def checkpoint(run_dir: str) -> dict:
     return out
 
 
+def distributed(run_dir: str, coordinator: str, processes: str, process_id: str) -> dict:
+    """A 2-chunk data-parallel pendulum run over every device of `processes` processes (one
+    process: no jax.distributed); returns its evaluation returns and actor parameters."""
+    from rich.console import Console
+
+    from sac_jax import run
+    from tests import runs
+
+    if int(processes) > 1:
+        jax.distributed.initialize(coordinator, int(processes), int(process_id))
+    result = run.start(runs.config(run_dir, total_steps=2000), console=Console(stderr=True, quiet=True))
+    _replicas_equal(result.carry.sac)
+    leaves = jax.tree.leaves(result.carry.sac.actor_params)
+    params = np.concatenate([np.asarray(x.addressable_shards[0].data).ravel() for x in leaves])
+    return {"returns": result.eval_returns.ravel().tolist(), "params": params.tolist()}
+
+
 if __name__ == "__main__":
     case, *args = sys.argv[1:]
     print(json.dumps({case: globals()[case](*args)}))

@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import runs
 
@@ -79,3 +80,32 @@ def test_a_checkpoint_of_four_devices_resumes_on_two_and_loads_on_one(tmp_path):
     """Agents, keys and env states are kept exactly; the replay keeps every stored transition."""
     result = run_case("checkpoint", str(tmp_path / "run"))
     assert len(result["returns"]) == 3
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("localhost", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.mark.slow  # three full runs, each compiling the loop, on a 2-core CPU
+def test_two_processes_of_two_devices_train_as_one_process_of_four(tmp_path):
+    """jax.distributed over localhost (CPU collectives through Gloo): the same run, within float
+    rounding; only process 0 writes the run directory."""
+    import concurrent.futures
+
+    coordinator = f"localhost:{_free_port()}"
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        futures = [
+            pool.submit(run_case, "distributed", str(tmp_path / "two"), coordinator, "2", str(i), devices=2)
+            for i in range(2)
+        ]
+        two = [f.result() for f in futures]
+    one = run_case("distributed", str(tmp_path / "one"), "", "1", "0", devices=4)
+    for result in two:
+        np.testing.assert_allclose(result["params"], one["params"], rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(result["returns"], one["returns"], rtol=1e-3)
+    assert sorted(os.listdir(tmp_path)) == ["one", "two"]
+    assert (tmp_path / "two" / "checkpoints").is_dir()
