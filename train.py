@@ -68,21 +68,41 @@ def _without(flag: str, argv: list[str]) -> list[str]:
     return out
 
 
-def _parse_resume(argv: list[str]) -> tuple[str, int | None]:
+def _parse_resume(argv: list[str]) -> tuple[str, int | None, int | None]:
     parser = argparse.ArgumentParser(add_help=False)
     parser.add_argument("--resume")
     parser.add_argument("--total-steps", type=int)
+    parser.add_argument("--devices", type=int)
     try:
         known, rest = parser.parse_known_args(argv)
     except SystemExit:
-        _fail("--resume takes a run directory and optionally --total-steps N (an integer)")
+        _fail("--resume takes a run directory and optionally --total-steps N and --devices N (integers)")
     if rest:
         flag = next((a for a in rest if a.startswith("-")), rest[0])
         _fail(
             f"{flag} cannot be combined with --resume: a resumed run keeps its config.json; "
-            "only --total-steps may change"
+            "only --total-steps and --devices may change"
         )
-    return known.resume, known.total_steps
+    return known.resume, known.total_steps, known.devices
+
+
+def _initialize_distributed() -> None:
+    """jax.distributed.initialize() when a launcher asks for several processes: JAX_COORDINATOR_ADDRESS
+    (with JAX_NUM_PROCESSES and JAX_PROCESS_ID), or a SLURM job of several tasks, which JAX reads
+    itself. A single process is left alone."""
+    import os
+
+    import jax
+
+    if os.environ.get("JAX_COORDINATOR_ADDRESS"):
+        count, index = os.environ.get("JAX_NUM_PROCESSES"), os.environ.get("JAX_PROCESS_ID")
+        jax.distributed.initialize(
+            os.environ["JAX_COORDINATOR_ADDRESS"],
+            None if count is None else int(count),
+            None if index is None else int(index),
+        )
+    elif int(os.environ.get("SLURM_NTASKS", "1")) > 1:
+        jax.distributed.initialize()
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -104,6 +124,7 @@ def main(argv: list[str] | None = None) -> None:
         except envs.UnknownEnvError as e:
             _fail(f"--env: {e}")
 
+    _initialize_distributed()
     from sac_jax import run
     from sac_jax.presets import SETTINGS, named
     from sac_jax.validation import ConfigError
@@ -113,8 +134,8 @@ def main(argv: list[str] | None = None) -> None:
 
     try:
         if known.resume is not None:
-            run_dir, total_steps = _parse_resume(argv)
-            result = run.resume(run_dir, total_steps)
+            run_dir, total_steps, devices = _parse_resume(argv)
+            result = run.resume(run_dir, total_steps, devices=devices)
         else:
             default = named(known.preset or known.env, known.env)
             result = run.start(_parse_config(_without("--preset", argv), default))

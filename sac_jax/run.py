@@ -19,12 +19,14 @@ import json
 import math
 import os
 import signal
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from typing import NamedTuple
 
 import jax
 import numpy as np
+from jax.experimental import multihost_utils
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -33,12 +35,14 @@ from sac_jax import guard, replay, resources
 from sac_jax.checkpoint import CheckpointError, CheckpointStore
 from sac_jax.config import TrainConfig, from_dict, to_dict
 from sac_jax.logger import RunLogger
-from sac_jax.loop import Carry, Trainer, make_trainer, seed_keys
+from sac_jax.loop import Carry, Trainer, make_trainer, place, reshard_replay, seed_keys
 from sac_jax.plotting import plot_curves, read_curve
 from sac_jax.validation import ConfigError, check_new_dir, validate
 
 # Fields that a resumed run may change: they set where the run ends, not what it computes.
-RESUMABLE_CHANGES = ("total_steps",)
+# Fields that a resumed run may change: they set where the run ends, or on how many devices it
+# runs (a checkpoint is stored in its device-independent form; see `load_run`).
+RESUMABLE_CHANGES = ("total_steps", "devices")
 
 
 class RunResult(NamedTuple):
@@ -93,6 +97,13 @@ def _stop_on_signals() -> Iterator[_StopRequest]:
             signal.signal(s, handler)
 
 
+def _devices(config: TrainConfig, trainer: Trainer) -> str:
+    platform = jax.devices()[0].platform
+    if trainer.mesh is None:
+        return platform
+    return f"{trainer.mesh.size} {platform} devices ({config.device_mode} mode)"
+
+
 class _Job(NamedTuple):
     config: TrainConfig
     trainer: Trainer
@@ -121,17 +132,20 @@ def start(
 ) -> RunResult:
     """Trains `config` from scratch in a new run directory. `should_stop(chunk)` is for tests."""
     console = console or Console(stderr=True)
-    validate(config)
+    primary = jax.process_index() == 0  # under jax.distributed only process 0 writes the run dir
+    validate(config if primary else dataclasses.replace(config, output_dir=None))
     run_dir = config.output_dir or default_run_dir(config)
-    check_new_dir(run_dir)
+    if primary:
+        check_new_dir(run_dir)
     job = _build(config)
-    try:
-        os.makedirs(run_dir)
-    except OSError as e:
-        raise ConfigError(
-            f"--output-dir {run_dir} cannot be created ({e.strerror}); choose a writable path"
-        ) from None
-    _write_json_atomically(os.path.join(run_dir, "config.json"), to_dict(config))
+    if primary:
+        try:
+            os.makedirs(run_dir)
+        except OSError as e:
+            raise ConfigError(
+                f"--output-dir {run_dir} cannot be created ({e.strerror}); choose a writable path"
+            ) from None
+        _write_json_atomically(os.path.join(run_dir, "config.json"), to_dict(config))
     return _train(job, run_dir, None, console, should_stop)
 
 
@@ -183,12 +197,27 @@ class LoadedRun(NamedTuple):
     record: dict  # the checkpoint's record: env_steps, chunk, wall_time, config, ...
 
 
-def load_run(run_dir: str, total_steps: int | None = None, console: Console | None = None) -> LoadedRun:
-    """The last complete checkpoint of a run directory, checked against its config.json."""
+def load_run(
+    run_dir: str,
+    total_steps: int | None = None,
+    console: Console | None = None,
+    devices: int | None = None,
+) -> LoadedRun:
+    """The last complete checkpoint of a run directory, checked against its config.json, laid out
+    on this run's devices (`devices`: another device count than config.json's).
+
+    A checkpoint holds the carry's global arrays, which have the same shapes on any number of
+    devices: agent states, keys and counters are kept exactly, and so are the env states (device
+    d of N steps envs [d n/N, (d+1) n/N), the single-device order). Only the replay is laid out by
+    device count, one ring per data-parallel device; on another count it is re-split
+    (`loop.reshard_replay`), and the continuation draws other random numbers than the original
+    device count would have."""
     console = console or Console(stderr=True)
     config = load_config(run_dir)
     if total_steps is not None:
         config = dataclasses.replace(config, total_steps=total_steps)
+    if devices is not None:
+        config = dataclasses.replace(config, devices=devices)
     validate(dataclasses.replace(config, output_dir=None))
     store = CheckpointStore(run_dir, keep=config.keep_checkpoints, create=False)
     try:
@@ -199,6 +228,11 @@ def load_run(run_dir: str, total_steps: int | None = None, console: Console | No
         carry, record = _restore_latest(store, steps, job.carry_shapes, console)
     finally:
         store.close()
+    saved_shards = record.get("data_shards", 1)
+    if saved_shards != job.trainer.data_shards:
+        buffer = reshard_replay(jax.device_get(carry.buffer), saved_shards, job.trainer.data_shards)
+        carry = carry._replace(buffer=buffer)
+    carry = place(job.trainer, carry)
     # Compared as JSON sees them: tuples come back from a checkpoint record as lists.
     differences = _config_differences(
         _with_defaults(record.get("config", {})), json.loads(json.dumps(to_dict(config)))
@@ -213,17 +247,19 @@ def resume(
     total_steps: int | None = None,
     console: Console | None = None,
     should_stop: Callable[[int], bool] | None = None,
+    devices: int | None = None,
 ) -> RunResult:
-    """Continues the run in `run_dir` from its last complete checkpoint (optionally for longer)."""
+    """Continues the run in `run_dir` from its last complete checkpoint (optionally for longer, or
+    on another number of devices)."""
     console = console or Console(stderr=True)
-    loaded = load_run(run_dir, total_steps, console)
+    loaded = load_run(run_dir, total_steps, console, devices)
     config, record = loaded.config, loaded.record
     if record["chunk"] >= loaded.trainer.schedule.num_chunks:
         raise ConfigError(
             f"--resume {run_dir}: the run is complete at {record['env_steps']:,} env steps; "
             f"pass --total-steps above {config.total_steps:,} to train longer"
         )
-    if total_steps is not None:
+    if (total_steps is not None or devices is not None) and jax.process_index() == 0:
         _write_json_atomically(os.path.join(run_dir, "config.json"), to_dict(config))
     job = _Job(config, loaded.trainer, jax.eval_shape(lambda: loaded.carry))
     return _train(job, run_dir, (loaded.carry, record), console, should_stop)
@@ -260,16 +296,19 @@ def _train(
     console.print(
         f"[bold]{config.env}[/]: obs {trainer.obs_size}, actions {trainer.action_size}, "
         f"{config.num_seeds} seed(s) x {config.num_envs} envs, replay {config.buffer_size:,} "
-        f"transitions = {buffer_gib:.3f} GiB on {jax.devices()[0].platform}; run dir {run_dir}"
+        f"transitions = {buffer_gib:.3f} GiB on {_devices(config, trainer)}; run dir {run_dir}"
     )
 
+    # Processes other than 0 (under jax.distributed) log into a scratch directory of their own.
+    primary = jax.process_index() == 0
+    log_dir = run_dir if primary else tempfile.mkdtemp(prefix="sac-jax-process-")
     if restored is None:
         first_chunk, wall_offset = 0, 0.0
-        logger = RunLogger(run_dir, seeds)
+        logger = RunLogger(log_dir, seeds)
     else:
         carry, record = restored
         first_chunk, wall_offset = record["chunk"], record["wall_time"]
-        logger = RunLogger(run_dir, seeds, resume=(*record["rows"], record["env_steps"]))
+        logger = RunLogger(log_dir, seeds, resume=(*record["rows"], record["env_steps"]))
         console.print(f"resuming from the checkpoint at {record['env_steps']:,} env steps")
     start_time = time.perf_counter()
 
@@ -284,7 +323,7 @@ def _train(
         logger.log_system(env_steps, elapsed(), resources.usage())
         return float(result.episode_return.mean())
 
-    store = CheckpointStore(run_dir, keep=config.keep_checkpoints)
+    store = CheckpointStore(run_dir, keep=config.keep_checkpoints) if primary else None
     saved_chunk = first_chunk if restored is not None else None
 
     def save(chunk: int) -> None:
@@ -297,13 +336,18 @@ def _train(
             env_steps=env_steps,
             wall_time=elapsed(),
             rows=list(logger.rows),
+            data_shards=trainer.data_shards,
         )
-        store.save(env_steps, carry, record)
+        # Several processes: every one takes part in gathering the global arrays; process 0 writes.
+        whole = multihost_utils.process_allgather(carry, tiled=True) if jax.process_count() > 1 else carry
+        if store is not None:
+            store.save(env_steps, whole, record)
         saved_chunk = chunk
 
     try:
         with _stop_on_signals() as stop_request, contextlib.ExitStack() as cleanup:
-            cleanup.callback(store.close)
+            if store is not None:
+                cleanup.callback(store.close)
             cleanup.callback(logger.close)
             if restored is None:
                 carry = trainer.prefill(trainer.init(seed_keys(config.seed, config.num_seeds)))
@@ -360,8 +404,8 @@ def _train(
             finally:
                 logger.flush()
                 plot_curves(
-                    [(config.env, os.path.join(run_dir, "progress.csv"))],
-                    os.path.join(run_dir, "curve.png"),
+                    [(config.env, os.path.join(log_dir, "progress.csv"))],
+                    os.path.join(log_dir, "curve.png"),
                     title=config.env,
                 )
 
@@ -380,7 +424,7 @@ def _train(
         )
     else:
         console.print(f"done: {steps_done:,} env steps in {elapsed():.1f} s; results in {run_dir}")
-    history_steps, returns = read_curve(os.path.join(run_dir, "progress.csv"))
+    history_steps, returns = read_curve(os.path.join(log_dir, "progress.csv"))
     return RunResult(run_dir, [int(s) for s in history_steps], returns.T, carry, stop_request.signal_name)
 
 

@@ -1,0 +1,184 @@
+"""Cases of tests/test_multidevice.py that need several devices, run as `python
+tests/multidevice_cases.py CASE [ARGS...]` in a fresh process whose XLA_FLAGS give it several CPU
+devices (the rest of the suite runs in one process with a single CPU device, and the device count
+is fixed when JAX starts). Each case raises on failure and prints one JSON line on success.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from jax.sharding import Mesh  # noqa: E402
+from jax.sharding import PartitionSpec as P  # noqa: E402
+
+OBS, ACT, BATCH = 5, 2, 32
+
+
+def _batch(key, batch=BATCH):
+    from sac_jax.replay import Transition
+
+    k = jax.random.split(key, 5)
+    return Transition(
+        obs=jax.random.normal(k[0], (batch, OBS)),
+        action=jax.random.uniform(k[1], (batch, ACT), minval=-1, maxval=1),
+        reward=jax.random.normal(k[2], (batch,)),
+        next_obs=jax.random.normal(k[3], (batch, OBS)),
+        terminal=(jax.random.uniform(k[4], (batch,)) < 0.2).astype(jnp.float32),
+    )
+
+
+def _assert_close(a, b, rtol=1e-5, atol=1e-6) -> None:
+    assert jax.tree.structure(a) == jax.tree.structure(b)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=rtol, atol=atol)
+
+
+def update() -> dict:
+    """Three updates on len(devices) devices (shard_map, each device batch/N rows) against the
+    one-device update on the global batch whose noise is drawn in the same N blocks."""
+    from sac_jax.agent import make_agent
+    from sac_jax.config import SACConfig
+
+    n = jax.device_count()
+    mesh = Mesh(np.array(jax.devices()), ("data",))
+    out = {}
+    for algorithm in ("twin_q", "value"):
+        config = SACConfig(
+            hidden_sizes=(16, 16), batch_size=BATCH, algorithm=algorithm, normalize_observations=True
+        )
+        sharded = make_agent(config, OBS, ACT, axis_name="data")
+        reference = make_agent(config, OBS, ACT, noise_shards=n)
+        step = jax.jit(
+            jax.shard_map(sharded.update, mesh=mesh, in_specs=(P(), P("data"), P()), out_specs=(P(), P()))
+        )
+        state_n = state_1 = reference.init(jax.random.PRNGKey(0))
+        for i in range(3):
+            batch, key = _batch(jax.random.PRNGKey(10 + i)), jax.random.PRNGKey(100 + i)
+            state_n, metrics_n = step(state_n, batch, key)
+            state_1, metrics_1 = jax.jit(reference.update)(state_1, batch, key)
+            _assert_close(metrics_n, metrics_1)
+            _assert_close(state_n, state_1)  # parameters and Adam's moments of every network
+        # The updates did move the parameters (by far more than the tolerance).
+        start = reference.init(jax.random.PRNGKey(0)).actor_params
+        moved = jax.tree.map(lambda a, b: float(jnp.max(jnp.abs(a - b))), state_1.actor_params, start)
+        assert max(jax.tree.leaves(moved)) > 1e-4, moved
+        out[algorithm] = float(metrics_n["critic_loss"])
+    return out
+
+
+SMALL = dict(
+    env="pendulum",
+    num_envs=4,
+    total_steps=600,
+    start_steps=300,
+    learning_starts=200,
+    eval_every=200,
+    episode_length=50,
+    buffer_size=1000,
+    eval_episodes=2,
+)
+
+
+def _replicas_equal(tree) -> None:
+    """Every device's copy of every array of `tree` is bit-for-bit the same."""
+    for leaf in jax.tree.leaves(tree):
+        first = np.asarray(leaf.addressable_shards[0].data)
+        for shard in leaf.addressable_shards[1:]:
+            np.testing.assert_array_equal(np.asarray(shard.data), first)
+
+
+def trainer(mode: str = "data", sampling: str = "uniform") -> dict:
+    """Two chunks of a 2-seed pendulum run on every device: finite metrics, and in data mode the
+    agents (parameters, optimiser states, normaliser) the same on every device."""
+    import envs
+    from sac_jax.config import SACConfig, TrainConfig
+    from sac_jax.loop import make_trainer, seed_keys
+
+    sac = SACConfig(hidden_sizes=(8,), batch_size=16, normalize_observations=True)
+    seeds = 2 if mode == "data" else jax.device_count()
+    config = TrainConfig(**SMALL, num_seeds=seeds, device_mode=mode, replay_sampling=sampling, sac=sac)
+    t = make_trainer(config, envs.make("pendulum"))
+    carry = t.prefill(t.init(seed_keys(0, seeds)))
+    for _ in range(t.schedule.num_chunks):
+        carry, metrics = t.train_chunk(carry)
+        for name, value in metrics.items():
+            assert np.all(np.isfinite(np.asarray(value))), name
+    result = t.evaluate(carry, jax.random.split(jax.random.PRNGKey(1), seeds))
+    assert np.all(np.isfinite(np.asarray(result.episode_return)))
+    assert carry.env_state.obs.shape == (seeds, 4, 3) and carry.buffer.data.obs.shape == (seeds, 1000, 3)
+    if mode == "data":
+        _replicas_equal(carry.sac)
+        assert carry.env_state.obs.sharding.spec[1] == "devices"
+        assert int(np.asarray(carry.buffer.size)[0]) == 600 // jax.device_count()  # rows per shard
+        counts = np.asarray(carry.sac.obs_stats.count)
+        assert counts[0] == 600, counts  # the normaliser saw every device's observations
+    else:
+        assert carry.sac.log_alpha.sharding.spec[0] == "devices"  # one seed per device
+        assert len(carry.sac.log_alpha.sharding.device_set) == jax.device_count()
+    return {"critic_loss": float(np.mean(metrics["critic_loss"]))}
+
+
+def _rows(buffer) -> np.ndarray:
+    """The filled replay rows of seed 0, sorted: the stored transitions regardless of which shard
+    and ring row holds them (an unfilled row is all zeros; no pendulum transition is)."""
+    data = jax.device_get(buffer.data)
+    table = np.concatenate([np.asarray(x[0]).reshape(x.shape[1], -1) for x in jax.tree.leaves(data)], axis=1)
+    table = table[np.any(table != 0, axis=1)]
+    return table[np.lexsort(table.T[::-1])]
+
+
+def checkpoint(run_dir: str) -> dict:
+    """A data-parallel run on 4 devices, stopped after one chunk, is loaded on 4, 2 and 1 devices
+    and resumed on 2: agents, keys and env states are kept exactly; the replay keeps every stored
+    transition, re-split across the shards."""
+    from rich.console import Console
+
+    from sac_jax import run
+    from tests import runs
+
+    quiet = Console(stderr=True, quiet=True)
+    run.start(runs.config(run_dir, total_steps=2000), console=quiet, should_stop=lambda chunk: chunk == 1)
+    saved = run.load_run(run_dir, console=quiet)
+    assert saved.trainer.data_shards == 4 and saved.record["data_shards"] == 4
+    out = {}
+    for devices in (2, 1):
+        loaded = run.load_run(run_dir, console=quiet, devices=devices)
+        assert loaded.trainer.data_shards == (devices if devices > 1 else 1)
+        for name in ("sac", "env_state", "key", "env_steps"):
+            _assert_close(getattr(loaded.carry, name), getattr(saved.carry, name), rtol=0, atol=0)
+        assert np.array_equal(_rows(loaded.carry.buffer), _rows(saved.carry.buffer))
+        assert int(np.asarray(loaded.carry.buffer.size)[0]) == 1500 // devices
+    result = run.resume(run_dir, console=quiet, devices=2)
+    assert result.stopped_by is None and result.env_steps[-1] == 2000
+    assert np.all(np.isfinite(result.eval_returns))
+    out["returns"] = result.eval_returns[:, 0].tolist()
+    return out
+
+
+def distributed(run_dir: str, coordinator: str, processes: str, process_id: str) -> dict:
+    """A 2-chunk data-parallel pendulum run over every device of `processes` processes (one
+    process: no jax.distributed); returns its evaluation returns and actor parameters."""
+    from rich.console import Console
+
+    from sac_jax import run
+    from tests import runs
+
+    if int(processes) > 1:
+        jax.distributed.initialize(coordinator, int(processes), int(process_id))
+    result = run.start(runs.config(run_dir, total_steps=2000), console=Console(stderr=True, quiet=True))
+    _replicas_equal(result.carry.sac)
+    leaves = jax.tree.leaves(result.carry.sac.actor_params)
+    params = np.concatenate([np.asarray(x.addressable_shards[0].data).ravel() for x in leaves])
+    return {"returns": result.eval_returns.ravel().tolist(), "params": params.tolist()}
+
+
+if __name__ == "__main__":
+    case, *args = sys.argv[1:]
+    print(json.dumps({case: globals()[case](*args)}))
