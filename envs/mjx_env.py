@@ -99,6 +99,11 @@ class MjxEnv(Env):
         dtype = data.qpos.dtype
         data = data.replace(qpos=jnp.asarray(qpos, dtype), qvel=jnp.asarray(qvel, dtype))
         data = mjx.forward(self.sys, data)
+        # MJX's kinematics writes the normalised quaternions back into qpos; MuJoCo C (and so
+        # Gymnasium's reset) leaves qpos as it was set, and its reset noise makes root quaternions
+        # slightly non-unit. The first observation keeps them as set; the first step normalises
+        # them in both engines.
+        data = data.replace(qpos=jnp.asarray(qpos, dtype))
         zero = jnp.zeros((), dtype)
         metrics = {name: zero for name in self.metric_names}
         return State(
