@@ -8,12 +8,20 @@ renderer; `--no-video` skips it, `--html PATH` writes Brax's viewer for brax-* e
 from __future__ import annotations
 
 import os
+import sys
 
 # MuJoCo reads this when first imported; EGL works headless with a GPU driver or Mesa's libEGL.
 os.environ.setdefault("MUJOCO_GL", "egl")
+try:
+    import mujoco  # noqa: F401
+except (AttributeError, ImportError, OSError, RuntimeError) as error:  # e.g. EGL asked for, no libEGL
+    sys.stderr.write(
+        f"error: MuJoCo cannot start its OpenGL backend MUJOCO_GL={os.environ['MUJOCO_GL']} ({error}); "
+        "install libEGL or OSMesa (then MUJOCO_GL=osmesa), or use MUJOCO_GL=glfw on a desktop\n"
+    )
+    raise SystemExit(2) from None
 
 import argparse  # noqa: E402
-import sys  # noqa: E402
 from typing import NamedTuple  # noqa: E402
 
 import jax  # noqa: E402

@@ -99,3 +99,15 @@ def test_plot_compares_runs_in_png_and_svg(trained, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         plot.main([str(trained), "--output", str(output)])  # exists: kept
     assert exit_info.value.code == 2 and "already exists" in capsys.readouterr().err
+
+
+def test_play_without_a_working_opengl_backend_says_so_on_one_line(tmp_path):
+    """A machine whose MuJoCo cannot load the requested GL backend gets a hint, not a traceback."""
+    env = dict(os.environ, MUJOCO_GL="no-such-backend")
+    result = subprocess.run(
+        [sys.executable, "-m", "sac_jax.play", str(tmp_path)], capture_output=True, text=True, env=env
+    )
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "MUJOCO_GL=no-such-backend" in lines[0] and "osmesa" in lines[0]
+    assert "Traceback" not in result.stderr
