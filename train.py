@@ -125,7 +125,9 @@ def main(argv: list[str] | None = None) -> None:
             _fail(f"--env: {e}")
 
     _initialize_distributed()
-    from sac_jax import run
+    from sac_jax import compile_cache, run
+
+    compile_cache.enable()
     from sac_jax.presets import SETTINGS, named
     from sac_jax.validation import ConfigError
 
