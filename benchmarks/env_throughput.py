@@ -6,7 +6,8 @@ with Brax's MJX Ant beside the project's Ant in the same process.
 
 Each measurement compiles a `lax.scan` of 100 auto-resetting steps with random actions in [-1, 1]
 (rescaled to the control range), runs it once to warm up, then times 3 runs. Prints a table last and
-writes JSON to benchmarks/results/.
+adds its rows to one JSON file per card under benchmarks/results/ (a later run of the same task,
+batch and options replaces that row).
 """
 
 from __future__ import annotations
@@ -82,14 +83,24 @@ def measure(task: str, batch: int, steps: int = 100, repeats: int = 3, options: 
         median_s=round(median, 4),
         env_steps_per_s=round(batch * steps / median, 1),
         options=options or {},
-        solver_niter_mean=niter_mean(state),
     )
 
 
-def niter_mean(state) -> float | None:
-    """Mean constraint-solver iterations of the last physics step (MJX Data.solver_niter), if any."""
-    niter = getattr(state.pipeline_state, "solver_niter", None)
-    return None if niter is None else round(float(jax.numpy.mean(niter)), 2)
+def merge_rows(path: str, device: str, rows: list[dict]) -> list[dict]:
+    """Writes `rows` into the card's JSON file, replacing earlier rows of the same task, batch and
+    options, so that several invocations (one per variant, as on a time-limited machine) add up."""
+    def key(row):
+        return row["task"], row["batch"], json.dumps(row["options"], sort_keys=True)
+
+    kept = []
+    if os.path.exists(path):
+        with open(path) as f:
+            kept = json.load(f)["rows"]
+    new = {key(row) for row in rows}
+    merged = [row for row in kept if key(row) not in new] + rows
+    with open(path, "w") as f:
+        json.dump(dict(device=device, jax=jax.__version__, rows=merged), f, indent=2)
+    return merged
 
 
 def main() -> None:
@@ -116,20 +127,14 @@ def main() -> None:
             rows.append(measure(task, batch, args.steps, options=options))
             print(json.dumps(rows[-1]), flush=True)
     os.makedirs(args.out, exist_ok=True)
-    suffix = "".join(f"-{k}{v}" for k, v in options.items())
-    path = os.path.join(args.out, f"env_throughput-{device.replace(' ', '_')}{suffix}.json")
-    with open(path, "w") as f:
-        json.dump(dict(device=device, jax=jax.__version__, rows=rows), f, indent=2)
-    print(f"\nenv steps/s on {device} (jax {jax.__version__}); written to {path}")
-    print(f"{'task':26} {'options':28} {'batch':>7} {'env steps/s':>14} {'compile s':>10} {'niter':>6}")
+    path = os.path.join(args.out, f"env_throughput-{device.replace(' ', '_')}.json")
+    merged = merge_rows(path, device, rows)
+    print(f"\nenv steps/s on {device} (jax {jax.__version__}); {len(merged)} rows in {path}, this run's:")
+    print(f"{'task':26} {'options':28} {'batch':>7} {'env steps/s':>14} {'compile s':>10}")
     for row in rows:
         rate, compile_s = row["env_steps_per_s"], row["compile_and_first_s"]
         opts = ",".join(f"{k}={v}" for k, v in row["options"].items()) or "-"
-        niter = row["solver_niter_mean"]
-        print(
-            f"{row['task']:26} {opts:28} {row['batch']:>7} {rate:>14,.0f} {compile_s:>10} "
-            f"{'-' if niter is None else niter:>6}"
-        )
+        print(f"{row['task']:26} {opts:28} {row['batch']:>7} {rate:>14,.0f} {compile_s:>10}")
 
 
 if __name__ == "__main__":
