@@ -45,11 +45,12 @@ class MjxEnv(Env):
     # MuJoCo's 100 and 50). MuJoCo C stops both as soon as they converge, so the limits only cost
     # time; MJX runs the line search as a scan of exactly `ls_iterations` steps, and under vmap
     # runs the Newton loop until the slowest environment has converged. On Ant's visited states
-    # 10 and 10 give bit-identical steps to 100 and 50 in float32 (benchmarks/solver_options.py;
-    # 4 and 8 do not: relative velocity errors up to 4e-3), and the parity tests against
-    # Gymnasium hold with them in float64.
+    # (576 of them) 10 and 4 give bit-identical steps to 100 and 50 in float32, and so do 10 and 3
+    # (benchmarks/solver_options.py); fewer Newton iterations do not (6 and 6: relative velocity
+    # errors up to 2e-4; 4 and 8: 4e-3), nor 2 line-search steps (1e-7). The step parity tests
+    # against Gymnasium hold with 10 and 4 in float64 for every task.
     max_solver_iterations: int = 10
-    max_ls_iterations: int = 10
+    max_ls_iterations: int = 4
 
     def __init__(self):
         mjx_contacts.install()
