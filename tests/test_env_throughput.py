@@ -1,0 +1,24 @@
+"""benchmarks/env_throughput.py gathers the rows of several invocations in one file per card."""
+
+import json
+import os
+import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
+
+from env_throughput import merge_rows  # noqa: E402
+
+
+def row(task, batch, rate, **options):
+    return dict(task=task, batch=batch, env_steps_per_s=rate, options=options)
+
+
+def test_rows_of_later_runs_add_up_and_replace_the_same_measurement(tmp_path):
+    path = str(tmp_path / "env_throughput-card.json")
+    merge_rows(path, "card", [row("ant", 32, 1.0), row("ant", 1024, 2.0)])
+    merge_rows(path, "card", [row("ant", 32, 3.0, iterations="4")])
+    merged = merge_rows(path, "card", [row("ant", 32, 5.0)])
+    saved = json.load(open(path))
+    assert saved["device"] == "card" and saved["rows"] == merged
+    rates = {(r["task"], r["batch"], json.dumps(r["options"])): r["env_steps_per_s"] for r in merged}
+    assert rates == {("ant", 1024, "{}"): 2.0, ("ant", 32, '{"iterations": "4"}'): 3.0, ("ant", 32, "{}"): 5.0}
