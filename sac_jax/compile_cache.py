@@ -36,9 +36,12 @@ def enable() -> str | None:
         return None
     try:
         os.makedirs(path, exist_ok=True)
+        problem = None if os.access(path, os.W_OK) else "not writable"
     except OSError as e:
+        problem = f"cannot create it: {e.strerror}"
+    if problem:
         print(
-            f"warning: compilation cache off: cannot create {path} ({e.strerror}); "
+            f"warning: compilation cache off: {path}: {problem}; "
             f"set SAC_JAX_CACHE_DIR to a writable directory, or to {OFF}",
             file=sys.stderr,
         )

@@ -51,3 +51,18 @@ def test_an_unusable_directory_warns_on_one_line_and_the_program_still_runs(tmp_
     warnings = [line for line in stderr.splitlines() if line.startswith("warning: compilation cache off")]
     assert len(warnings) == 1 and "SAC_JAX_CACHE_DIR" in warnings[0]
     assert blocker.read_text() == "not a directory"
+
+
+def test_a_read_only_directory_warns_and_the_program_still_runs(tmp_path):
+    if os.geteuid() == 0:
+        import pytest
+
+        pytest.skip("root can write to a read-only directory")
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        path, stderr = enable(SAC_JAX_CACHE_DIR=str(locked))
+    finally:
+        locked.chmod(0o700)
+    assert path == "None" and "not writable" in stderr
