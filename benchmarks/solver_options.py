@@ -29,13 +29,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import mujoco
-from mujoco import mjx
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import envs  # noqa: E402
 from envs.mjx_env import MjxEnv, gymnasium_asset  # noqa: E402
+from env_throughput import with_options  # noqa: E402
 from throughput import commit, device_name  # noqa: E402
 
 
@@ -46,11 +46,7 @@ def xml_limits(task: str) -> tuple[int, int]:
 
 
 def make_env(task: str, iterations: int, ls_iterations: int):
-    env = envs.make(task)
-    env.mj_model.opt.iterations = iterations
-    env.mj_model.opt.ls_iterations = ls_iterations
-    env.sys = mjx.put_model(env.mj_model)
-    return env
+    return with_options(envs.make(task), dict(iterations=iterations, ls_iterations=ls_iterations))
 
 
 def visited_states(env, envs_: int, steps: int, every: int, key):
