@@ -1,9 +1,13 @@
 """The default configuration of each registered environment, in one place.
 
 `python train.py --env NAME` starts from `preset(NAME)`; every flag then overrides one field.
-The locomotion presets step 32 environments in parallel with 16 updates per batched step (half an
-update per transition), which keeps a single GPU busy while staying close to SAC's classic
-sample efficiency; `--num-envs 1 --updates-per-step 1` gives the classic setting.
+The locomotion presets step 128 environments in parallel with 64 updates per batched step (half an
+update per transition, Brax's published SAC setting). An MJX step of the project's Ant takes about as
+long for 128 environments as for 32 on a GPU (the solver's iterations are latency-bound), so four
+times the environments cost little wall time while the update-to-data ratio stays the same.
+Evaluation (10 deterministic episodes of 1,000 sequential steps) costs about as much wall time as
+50,000 training steps, hence one every 50,000. `--num-envs 1 --updates-per-step 1` gives the classic
+setting.
 """
 
 from __future__ import annotations
@@ -13,12 +17,12 @@ import dataclasses
 from sac_jax.config import SACConfig, TrainConfig
 
 _LOCOMOTION = dict(
-    num_envs=32,
-    updates_per_step=16,
+    num_envs=128,
+    updates_per_step=64,
     total_steps=1_000_000,
     start_steps=10_000,
     learning_starts=10_000,
-    eval_every=20_000,
+    eval_every=50_000,
 )
 
 _PRESETS: dict[str, dict] = {
