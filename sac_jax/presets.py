@@ -5,8 +5,8 @@ The locomotion presets step 128 environments in parallel with 64 updates per bat
 update per transition, Brax's published SAC setting). An MJX step of the project's Ant takes about as
 long for 128 environments as for 32 on a GPU (the solver's iterations are latency-bound), so four
 times the environments cost little wall time while the update-to-data ratio stays the same.
-Evaluation (10 deterministic episodes of 1,000 sequential steps) costs about as much wall time as
-50,000 training steps, hence one every 50,000. `--num-envs 1 --updates-per-step 1` gives the classic
+Evaluation (10 deterministic episodes of 1,000 sequential steps) is latency-bound too: about 26 s on
+an H200, the wall time of about 70,000 training steps of the Ant, hence one every 50,000 only. `--num-envs 1 --updates-per-step 1` gives the classic
 setting.
 """
 
