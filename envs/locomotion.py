@@ -94,9 +94,20 @@ class Walker2d(_PlanarWalker):
 
 
 class Ant(MjxEnv):
+    """Gymnasium's Ant-v5.
+
+    `hip_contacts=False` drops the floor contacts of the four hip capsules (`aux_*_geom`, from the
+    torso to each hip): 8 of the 25 candidate contacts and 32 of the 108 constraint rows MJX
+    builds in every solve, active or not. It changes the physics only in states where a hip is
+    within its contact margin of the floor, which random actions never reached
+    (benchmarks/contact_activity.py); benchmarks/contact_filter.py measures what it changes and
+    saves. Off by default: Gymnasium keeps these contacts.
+    """
+
     xml_file = "ant.xml"
     frame_skip = 5
     observes_contact_forces = True
+    HIP_GEOMS = ("aux_1_geom", "aux_2_geom", "aux_3_geom", "aux_4_geom")
     metric_names = (
         "reward_forward",
         "reward_ctrl",
@@ -106,6 +117,16 @@ class Ant(MjxEnv):
         "y_velocity",
     )
     main_body = 1
+
+    def __init__(self, hip_contacts: bool = True):
+        self.hip_contacts = hip_contacts
+        super().__init__()
+
+    def configure_model(self, model):
+        if not self.hip_contacts:
+            for name in self.HIP_GEOMS:
+                model.geom(name).contype = 0
+                model.geom(name).conaffinity = 0
 
     def reset_state(self, rng):
         return self.uniform_qpos_normal_qvel(rng, 0.1)

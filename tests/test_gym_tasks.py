@@ -34,6 +34,23 @@ def test_sizes_and_control_range_match_gymnasium_v5(task):
     assert gym.make(GYM_IDS[task]).observation_space.shape == (env.observation_size,)
 
 
+def test_ant_without_hip_contacts_drops_the_hip_capsules_floor_contacts_only():
+    from mujoco import mjx
+
+    full, filtered = envs.make("ant"), envs.make("ant", hip_contacts=False)
+    candidates = [mjx.make_data(env.sys)._impl.contact.dist.shape[0] for env in (full, filtered)]
+    assert candidates == [25, 17]  # a capsule against the floor gives two candidate contacts
+    changed = [
+        full.mj_model.geom(i).name
+        for i in range(full.mj_model.ngeom)
+        if (full.mj_model.geom_contype[i], full.mj_model.geom_conaffinity[i])
+        != (filtered.mj_model.geom_contype[i], filtered.mj_model.geom_conaffinity[i])
+    ]
+    assert changed == list(full.HIP_GEOMS)
+    assert filtered.observation_size == full.observation_size
+    assert full.hip_contacts  # Gymnasium's model is the default
+
+
 def test_batched_stepping_equals_unbatched():
     env = envs.make("inverted_pendulum")
     keys = jax.random.split(jax.random.PRNGKey(0), 3)
