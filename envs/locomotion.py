@@ -98,10 +98,11 @@ class Ant(MjxEnv):
 
     `hip_contacts=False` drops the floor contacts of the four hip capsules (`aux_*_geom`, from the
     torso to each hip): 8 of the 25 candidate contacts and 32 of the 108 constraint rows MJX
-    builds in every solve, active or not. It changes the physics only in states where a hip is
-    within its contact margin of the floor, which random actions never reached
-    (benchmarks/contact_activity.py); benchmarks/contact_filter.py measures what it changes and
-    saves. Off by default: Gymnasium keeps these contacts.
+    builds in every solve, active or not. Beyond float32 rounding (the solver sums fewer rows) it
+    changes the physics only in states where a hip is within its contact margin of the floor,
+    which random actions never reached (benchmarks/contact_activity.py);
+    benchmarks/contact_filter.py measures what it changes and saves. Off by default: Gymnasium
+    keeps these contacts.
     """
 
     xml_file = "ant.xml"
