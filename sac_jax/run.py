@@ -97,6 +97,11 @@ def _stop_on_signals() -> Iterator[_StopRequest]:
             signal.signal(s, handler)
 
 
+def _plain(metrics: dict) -> dict:
+    """Host metrics as JSON-ready lists (per seed)."""
+    return {name: np.asarray(value).tolist() for name, value in metrics.items()}
+
+
 def _devices(config: TrainConfig, trainer: Trainer) -> str:
     platform = jax.devices()[0].platform
     if trainer.mesh is None:
@@ -326,7 +331,9 @@ def _train(
     store = CheckpointStore(run_dir, keep=config.keep_checkpoints) if primary else None
     saved_chunk = first_chunk if restored is not None else None
 
-    def save(chunk: int) -> None:
+    def save(chunk: int, pending: dict | None = None) -> None:
+        """`pending`: the chunk's metrics and rate when its evaluation row is not logged yet (a stop
+        writes the checkpoint first); resuming evaluates and logs that row."""
         nonlocal saved_chunk
         logger.flush()
         env_steps = schedule.env_steps_after(chunk, config.num_envs)
@@ -338,6 +345,8 @@ def _train(
             rows=list(logger.rows),
             data_shards=trainer.data_shards,
         )
+        if pending is not None:
+            record["pending_row"] = pending
         # Several processes: every one takes part in gathering the global arrays; process 0 writes.
         whole = multihost_utils.process_allgather(carry, tiled=True) if jax.process_count() > 1 else carry
         if store is not None:
@@ -356,6 +365,10 @@ def _train(
                     f"warm-up of {schedule.env_steps_after(0, config.num_envs):,} steps and compile: "
                     f"{elapsed():.1f} s; return {last_return:.1f}"
                 )
+            elif "pending_row" in record:  # the row of the chunk a stop checkpointed unevaluated
+                pending = record["pending_row"]
+                metrics = {name: np.asarray(value) for name, value in pending["metrics"].items()}
+                last_return = evaluate(first_chunk, metrics, pending["rate"])
             else:
                 last_return = float("nan")
             chunk = first_chunk
@@ -379,8 +392,14 @@ def _train(
                         guard.check(metrics, seeds)
                         chunk += 1
                         rate = chunk_env_steps / (time.perf_counter() - t0)
+                        if stop_request.signal_name and chunk < schedule.num_chunks:
+                            # Stopping (a preemption's grace period is often 30 s): the chunk is
+                            # made safe before its evaluation, which can take as long as the chunk.
+                            # (The last chunk ends the run as usual: a complete run has no row to redo.)
+                            save(chunk, pending=dict(metrics=_plain(metrics), rate=rate))
                         last_return = evaluate(chunk, metrics, rate)
-                        if chunk % checkpoint_chunks == 0 or chunk == schedule.num_chunks:
+                        due = chunk % checkpoint_chunks == 0 or chunk == schedule.num_chunks
+                        if due and saved_chunk != chunk:
                             save(chunk)
                         steps = schedule.env_steps_after(chunk, config.num_envs)
                         progress.update(task, completed=steps, rate=rate, last=last_return)

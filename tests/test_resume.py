@@ -198,6 +198,38 @@ def test_sigterm_finishes_the_chunk_checkpoints_and_prints_the_resume_command(re
     runs.assert_trees_equal(loaded.carry, reference.carry)
 
 
+def test_a_stop_during_a_chunk_checkpoints_before_its_evaluation(reference, tmp_path, monkeypatch):
+    """SIGTERM arriving while chunk 3 trains: its checkpoint is written before its evaluation (which
+    can take as long as a chunk), the row is still logged before exit, and the resumed run logs that
+    row again from the checkpoint's record: the uninterrupted run's rows and parameters."""
+    make_trainer, chunks = run.make_trainer, []
+
+    def signalling_trainer(*args, **kwargs):
+        trainer = make_trainer(*args, **kwargs)
+
+        def train_chunk(carry):
+            chunks.append(len(chunks) + 1)
+            if len(chunks) == 3:
+                os.kill(os.getpid(), signal.SIGTERM)
+            return trainer.train_chunk(carry)
+
+        return trainer._replace(train_chunk=train_chunk)
+
+    monkeypatch.setattr(run, "make_trainer", signalling_trainer)
+    first = run.start(runs.config(tmp_path / "run"), console=QUIET)
+    monkeypatch.undo()
+    assert first.stopped_by == "SIGTERM" and chunks == [1, 2, 3] and first.env_steps[-1] == 2500
+    store = checkpoint.CheckpointStore(tmp_path / "run", create=False)
+    assert store.steps()[-1] == 2500
+    record = store.read_record(2500)
+    store.close()
+    assert record["rows"][0] == 3 and "critic_loss" in record["pending_row"]["metrics"]
+    assert len(runs.progress_rows(tmp_path / "run")) == 4  # the evaluation ran after the write
+    second = run.resume(str(tmp_path / "run"), console=QUIET)
+    assert runs.progress_rows(tmp_path / "run") == runs.progress_rows(reference.run_dir)
+    runs.assert_trees_equal(second.carry, reference.carry)
+
+
 def _wait_for_write_in_progress(run_dir, process, timeout=300) -> bool:
     """Polls for orbax's temporary directory of a checkpoint being written; False if the run ends."""
     deadline = time.time() + timeout
