@@ -28,9 +28,10 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+from throughput import commit, device_name  # noqa: E402
+
 import envs  # noqa: E402
 from envs import wrappers  # noqa: E402
-from throughput import commit, device_name  # noqa: E402
 
 
 def rollout(env, policy, batch: int, steps: int, key):

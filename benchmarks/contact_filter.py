@@ -10,8 +10,8 @@ actions for `--horizon` env steps; the table gives the largest observation and r
 after the first step and after the last, and in how many of the visited states a hip capsule was
 within its contact margin of the floor (the only states where the two models can differ beyond
 float rounding). A floor row runs the full model from the same states moved by one float32 rounding,
-the size of difference float32 itself makes after the same steps. Then the time of one batched env step of each model at `--batch` envs. Prints a
-table last and writes JSON to benchmarks/results/.
+the size of difference float32 itself makes after the same steps. Then the time of one batched env
+step of each model at `--batch` envs. Prints a table last and writes JSON to benchmarks/results/.
 """
 
 from __future__ import annotations
@@ -23,14 +23,16 @@ import sys
 
 import jax
 import numpy as np
+from mujoco import mjx
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-import envs  # noqa: E402
-from envs import wrappers  # noqa: E402
 from solver_options import step_seconds  # noqa: E402
 from throughput import commit, device_name  # noqa: E402
+
+import envs  # noqa: E402
+from envs import wrappers  # noqa: E402
 
 
 def action_fn(env, policy):
@@ -105,7 +107,10 @@ def main() -> None:
     qpos, qvel, near = visited(full, act, args.envs, args.steps, args.every, key_visit)
     # The float32 floor: the full model from the same states moved by one float32 rounding.
     key_q, key_v = jax.random.split(jax.random.PRNGKey(args.seed + 1))
-    nudged = [x * (1 + 2.0**-24 * jax.random.rademacher(k, x.shape, x.dtype)) for x, k in ((qpos, key_q), (qvel, key_v))]
+    nudged = [
+        x * (1 + 2.0**-24 * jax.random.rademacher(k, x.shape, x.dtype))
+        for x, k in ((qpos, key_q), (qvel, key_v))
+    ]
     runs = [
         follow(full, act, qpos, qvel, args.horizon, key_follow),
         follow(filtered, act, qpos, qvel, args.horizon, key_follow),
@@ -124,9 +129,7 @@ def main() -> None:
         )
 
     filtered_diff, floor_diff = (differences(*run) for run in others)
-    contacts = [
-        int(jax.jit(env.reset)(key_visit).pipeline_state._impl.contact.dist.shape[0]) for env in (full, filtered)
-    ]
+    contacts = [mjx.make_data(env.sys)._impl.contact.dist.shape[0] for env in (full, filtered)]
     times = [step_seconds(env, args.batch) for env in (full, filtered)]
 
     result = dict(
@@ -162,7 +165,7 @@ def main() -> None:
               f"{d['median_obs_diff_last_step']:>14.3g} {d['states_identical_over_horizon']:>9.3f} "
               f"{d['max_reward_diff']:>10.3g}")
     print(f"{'model':10} {'contacts':>8} {'step at ' + str(args.batch) + ' envs':>18}")
-    for name, n, t in zip(("full", "no hips"), contacts, times):
+    for name, n, t in zip(("full", "no hips"), contacts, times, strict=True):
         print(f"{name:10} {n:>8} {t * 1e3:>15.1f} ms")
 
 

@@ -27,16 +27,17 @@ import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import mujoco
+import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-import envs  # noqa: E402
-from envs.mjx_env import MjxEnv, gymnasium_asset  # noqa: E402
 from env_throughput import with_options  # noqa: E402
 from throughput import commit, device_name  # noqa: E402
+
+import envs  # noqa: E402
+from envs.mjx_env import MjxEnv, gymnasium_asset  # noqa: E402
 
 
 def xml_limits(task: str) -> tuple[int, int]:
@@ -111,7 +112,10 @@ def main() -> None:
     data = visited_states(reference, args.states, args.steps, 10, jax.random.PRNGKey(0))
     n = data.qpos.shape[0]
     action = jax.random.uniform(
-        jax.random.PRNGKey(1), (n, reference.action_size), minval=reference.action_low, maxval=reference.action_high
+        jax.random.PRNGKey(1),
+        (n, reference.action_size),
+        minval=reference.action_low,
+        maxval=reference.action_high,
     )
     expected = one_step(reference, data, action)
 
@@ -151,7 +155,9 @@ def main() -> None:
     path = os.path.join(args.out, f"solver_options-{args.task}-{meta['device'].replace(' ', '_')}.json")
     with open(path, "w") as f:
         json.dump(dict(meta=meta, rows=rows), f, indent=2)
-    print(f"\n{args.task}: one env step from {n} visited states on {meta['device']} (commit {meta['commit']})")
+    print(
+        f"\n{args.task}: one env step from {n} visited states on {meta['device']} (commit {meta['commit']})"
+    )
     print(
         f"{'variant':30} {f'step ms ({args.envs} envs)':>18} {'max dqpos':>10} {'max dqvel':>10} "
         f"{'rel dqvel median / max':>24}"

@@ -31,10 +31,11 @@ import jax.numpy as jnp
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+from throughput import commit, device_name  # noqa: E402
+
 from sac_jax.agent import make_agent  # noqa: E402
 from sac_jax.config import SACConfig  # noqa: E402
 from sac_jax.replay import Transition  # noqa: E402
-from throughput import commit, device_name  # noqa: E402
 
 # HLO instructions that do not launch a kernel of their own.
 FREE_OPCODES = {

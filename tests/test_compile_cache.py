@@ -19,7 +19,8 @@ jax.jit(lambda x: jnp.sin(x) * 2)(jnp.ones(3)).block_until_ready()
 def enable(**env_vars):
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
     env.update(JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", PYTHONPATH=ROOT, **env_vars)
-    result = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, timeout=120)
+    command = [sys.executable, "-c", SCRIPT]
+    result = subprocess.run(command, capture_output=True, text=True, env=env, timeout=120)
     assert result.returncode == 0, result.stderr
     return result.stdout.strip().splitlines()[-1], result.stderr
 
@@ -39,7 +40,8 @@ def test_sac_jax_cache_dir_chooses_the_directory_and_off_disables_it(tmp_path):
 
 
 def test_jax_own_variable_wins(tmp_path):
-    path, _ = enable(JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax"), SAC_JAX_CACHE_DIR=str(tmp_path / "ours"))
+    jax_dir, ours = str(tmp_path / "jax"), str(tmp_path / "ours")
+    path, _ = enable(JAX_COMPILATION_CACHE_DIR=jax_dir, SAC_JAX_CACHE_DIR=ours)
     assert path == str(tmp_path / "jax") and not (tmp_path / "ours").exists()
 
 

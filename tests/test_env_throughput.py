@@ -21,4 +21,5 @@ def test_rows_of_later_runs_add_up_and_replace_the_same_measurement(tmp_path):
     saved = json.load(open(path))
     assert saved["device"] == "card" and saved["rows"] == merged
     rates = {(r["task"], r["batch"], json.dumps(r["options"])): r["env_steps_per_s"] for r in merged}
-    assert rates == {("ant", 1024, "{}"): 2.0, ("ant", 32, '{"iterations": "4"}'): 3.0, ("ant", 32, "{}"): 5.0}
+    expected = {("ant", 1024, "{}"): 2.0, ("ant", 32, '{"iterations": "4"}'): 3.0, ("ant", 32, "{}"): 5.0}
+    assert rates == expected
