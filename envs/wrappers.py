@@ -104,7 +104,11 @@ class AutoReset(Wrapper):
 
     def reset(self, rng: jax.Array) -> State:
         rng, reset_rng = jax.random.split(rng)
-        state = self.env.reset(reset_rng)
+        return self.adopt(self.env.reset(reset_rng), rng)
+
+    @staticmethod
+    def adopt(state: State, rng: jax.Array) -> State:
+        """A state of the wrapped env made a state of this one; `rng` seeds its later resets."""
         state.info["reset_key"] = rng
         state.info["terminal_obs"] = state.obs
         return state

@@ -105,6 +105,12 @@ class TrainConfig:
     """Environment steps between evaluations (and rows of progress.csv)."""
     eval_episodes: int = 10
     """Deterministic-policy episodes per evaluation, run on separate environments."""
+    fused_eval: bool = False
+    """Step the evaluation episodes inside the training chunks, in the same batched env step as the
+    training envs, instead of in a program of their own between chunks. Each evaluation still
+    follows the policy of the step it is logged at; its row is written once its episodes are over,
+    ceil(episode_length / (eval_every / num_envs)) chunks later. Worth it where an env step costs
+    about the same for a few more envs (MJX on a GPU): the evaluation then costs almost nothing."""
     checkpoint_every: int = 100_000
     """Environment steps between full-state checkpoints, rounded up to whole chunks (eval_every);
     one is also written at the end and when the run is interrupted."""

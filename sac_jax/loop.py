@@ -46,6 +46,33 @@ class Carry(NamedTuple):
     # Prioritised replay's sum tree over the buffer's rows when replay_sampling is 'per'; None
     # otherwise, which adds no arrays, so the checkpoints of other runs keep their layout.
     priorities: priority.SumTree | None = None
+    # The evaluations under way when config.fused_eval is set; None otherwise (as for priorities).
+    evals: EvalSlots | None = None
+
+
+class EvalSlots(NamedTuple):
+    """Evaluations stepped inside the training chunks (config.fused_eval). Slot i holds the
+    eval_episodes episodes of one evaluation and the actor it follows, frozen when it began; the
+    leading axis of every array is the slot's."""
+
+    env_state: State  # (slots, episodes, ...)
+    actor_params: dict
+    obs_stats: normalizer.RunningStats
+    alive: jax.Array  # (slots, episodes) bool: the episode has not ended yet
+    total: jax.Array  # (slots, episodes) float32: return so far
+    length: jax.Array  # (slots, episodes) int32
+    steps_left: jax.Array  # (slots,) int32: env steps still to take; 0 once the evaluation is over
+
+
+class ChunkControl(NamedTuple):
+    """What a chunk does besides training when config.fused_eval is set (see Trainer.train_chunk)."""
+
+    eval_key: jax.Array  # (num_seeds, 2): the keys of the evaluation that begins with this chunk
+    eval_slot: jax.Array  # () int32: the slot that evaluation takes; -1 when none begins
+    train: jax.Array  # () bool: False steps the evaluations only (finishing them at the end of a run)
+    # () int32: env steps per agent before the chunk. A fused run has no prefill (its chunks collect
+    # the warm-up), so its updates wait until learning_starts transitions are stored.
+    env_steps: jax.Array
 
 
 class EvalResult(NamedTuple):
@@ -65,7 +92,9 @@ class Schedule(NamedTuple):
 
 
 def make_schedule(config: TrainConfig) -> Schedule:
-    prefill = math.ceil(config.learning_starts / config.num_envs)
+    """A fused run (config.fused_eval) has no prefill: its first chunk collects the warm-up, so
+    that one program does all the stepping, and its rows fall at multiples of eval_every."""
+    prefill = 0 if config.fused_eval else math.ceil(config.learning_starts / config.num_envs)
     chunk = max(1, config.eval_every // config.num_envs)
     remaining = max(0, config.total_steps - prefill * config.num_envs)
     return Schedule(prefill, chunk, math.ceil(remaining / (chunk * config.num_envs)))
@@ -84,7 +113,8 @@ class Trainer(NamedTuple):
     init: Callable[[jax.Array], Carry]  # (num_seeds, 2) keys -> carry
     prefill: Callable[[Carry], Carry]
     # Metrics averaged over the chunk, plus guard.FIRST_NONFINITE_* entries (see sac_jax.guard).
-    train_chunk: Callable[[Carry], tuple[Carry, dict]]
+    # With config.fused_eval it takes a ChunkControl too; carry.evals then holds the evaluations.
+    train_chunk: Callable[..., tuple[Carry, dict]]
     evaluate: Callable[[Carry, jax.Array], EvalResult]  # (num_seeds, 2) keys
     obs_size: int
     action_size: int
@@ -92,10 +122,21 @@ class Trainer(NamedTuple):
     # run (1 otherwise), how the carry's replay rows are laid out (see `reshard_replay`).
     mesh: Mesh | None = None
     data_shards: int = 1
+    # With config.fused_eval: how many evaluations run at once. The one that begins with chunk c + 1
+    # (evaluating the agent after chunk c) takes slot c % eval_slots and is over after chunk
+    # c + eval_slots, so the slot is free again for the next chunk's.
+    eval_slots: int = 0
 
 
-def carry_specs(prioritized: bool = False) -> Carry:
-    """PartitionSpecs of a data-parallel carry: rows of env states and replay split over AXIS."""
+def eval_slots(config: TrainConfig, schedule: Schedule) -> int:
+    """Evaluations in flight at once with config.fused_eval (0 without): one per chunk that an
+    evaluation's episode_length steps span."""
+    return math.ceil(config.episode_length / schedule.chunk_steps) if config.fused_eval else 0
+
+
+def carry_specs(prioritized: bool = False, fused_eval: bool = False) -> Carry:
+    """PartitionSpecs of a data-parallel carry: rows of env states and replay split over AXIS;
+    evaluations replicated (every device steps the same episodes)."""
     rows = P(None, AXIS)  # (seeds, rows, ...)
     return Carry(
         sac=P(),
@@ -104,6 +145,7 @@ def carry_specs(prioritized: bool = False) -> Carry:
         key=P(),
         env_steps=P(),
         priorities=P() if prioritized else None,
+        evals=P() if fused_eval else None,
     )
 
 
@@ -134,6 +176,8 @@ def make_trainer(
         sac.batch_size // shards,
     )
     prioritized = config.replay_sampling == "per"
+    fused = config.fused_eval
+    slots, m = eval_slots(config, schedule), config.eval_episodes
 
     def shard_index() -> jax.Array:
         return jax.lax.axis_index(axis) if axis else jnp.zeros((), jnp.int32)
@@ -151,22 +195,56 @@ def make_trainer(
         # Device d resets envs [d n/N, (d+1) n/N) of the single-device run, with the same keys.
         env_state = jax.vmap(train_env.reset)(own_rows(jax.random.split(key_env, n)))
         example = replay.transition_spec(obs_size, action_size)
+        sac_state = agent.init(key_agent)
+        evals = None
+        if fused:  # idle slots holding valid states (they are stepped all the same, and ignored)
+            idle = eval_reset(jax.random.split(jax.random.fold_in(key_env, 1), m))
+            evals = jax.tree.map(
+                lambda x: jnp.broadcast_to(x, (slots, *jnp.shape(x))),
+                new_evaluation(idle, sac_state)._replace(steps_left=jnp.zeros((), jnp.int32)),
+            )
         return Carry(
-            sac=agent.init(key_agent),
+            sac=sac_state,
             env_state=env_state,
             buffer=replay.init(local_buffer, example),
             key=key,
             env_steps=jnp.zeros((), jnp.int32),
             priorities=priority.init(config.buffer_size) if prioritized else None,
+            evals=evals,
         )
 
-    def collect(carry: Carry) -> Carry:
+    def eval_reset(keys: jax.Array) -> State:
+        """Evaluation episodes reset as `evaluate` resets them, as states of the training env (so
+        that they can be stepped in one batch with the training envs)."""
+        return wrappers.AutoReset.adopt(jax.vmap(episode_env.reset)(keys), keys)
+
+    def new_evaluation(state: State, sac_state: SACState) -> EvalSlots:
+        """One slot's contents: `state`'s episodes, to be run with `sac_state`'s actor."""
+        return EvalSlots(
+            env_state=state,
+            actor_params=sac_state.actor_params,
+            obs_stats=sac_state.obs_stats,
+            alive=jnp.ones((m,), bool),
+            total=jnp.zeros((m,), jnp.float32),
+            length=jnp.zeros((m,), jnp.int32),
+            steps_left=jnp.asarray(config.episode_length, jnp.int32),
+        )
+
+    def training_actions(carry: Carry) -> tuple[jax.Array, jax.Array]:
+        """The actions of the next batched step, and the key that remains."""
         key, key_policy, key_random = jax.random.split(carry.key, 3)
         obs = carry.env_state.obs  # (n, obs), this device's n/N rows when data-parallel
         policy_action = agent.act(carry.sac, obs, own(key_policy))
         random_action = jax.random.uniform(own(key_random), policy_action.shape, minval=-1.0, maxval=1.0)
-        action = jnp.where(carry.env_steps < config.start_steps, random_action, policy_action)
-        env_state = jax.vmap(train_env.step)(carry.env_state, action)
+        return jnp.where(carry.env_steps < config.start_steps, random_action, policy_action), key
+
+    def collect(carry: Carry) -> Carry:
+        action, key = training_actions(carry)
+        return record(carry, key, action, jax.vmap(train_env.step)(carry.env_state, action))
+
+    def record(carry: Carry, key: jax.Array, action: jax.Array, env_state: State) -> Carry:
+        """The carry after the training envs took `action` and reached `env_state`."""
+        obs = carry.env_state.obs
         truncation = env_state.info["truncation"]
         transition = Transition(
             obs=obs,
@@ -182,7 +260,7 @@ def make_trainer(
         if prioritized:  # new rows get the largest priority so far, so each is soon replayed
             new_rows = replay.write_index(carry.buffer, local_envs)
             priorities = priority.set(priorities, new_rows, jnp.full((local_envs,), priorities.max_priority))
-        return Carry(
+        return carry._replace(
             sac=sac_state,
             env_state=env_state,
             buffer=replay.insert(carry.buffer, transition),
@@ -237,20 +315,91 @@ def make_trainer(
         (sac_state, tree), metrics = jax.lax.scan(update_step, (carry.sac, carry.priorities), xs)
         return carry._replace(sac=sac_state, priorities=tree), metrics
 
-    def train_step(carry: Carry, _) -> tuple[Carry, tuple[dict, jax.Array, jax.Array]]:
-        carry = collect(carry)
+    def update_step(carry: Carry) -> tuple[Carry, tuple[dict, jax.Array | None]]:
+        """The updates that follow a batched env step; per-step mean metrics and the guard's flags."""
         key, key_sample, key_update = jax.random.split(carry.key, 3)
         updates = prioritized_updates if prioritized else drawn_updates
         carry, metrics = updates(carry, key_sample, key_update)
         bad = guard.nonfinite_flags(metrics) if check_finite else None
-        return carry._replace(key=key), (jax.tree.map(jnp.mean, metrics), bad, carry.env_steps)
+        return carry._replace(key=key), (jax.tree.map(jnp.mean, metrics), bad)
 
-    def train_chunk_one(carry: Carry) -> tuple[Carry, dict]:
-        carry, (metrics, bad, steps) = jax.lax.scan(train_step, carry, None, length=schedule.chunk_steps)
-        metrics = jax.tree.map(jnp.mean, metrics)
+    def train_step(carry: Carry, _) -> tuple[Carry, tuple[dict, jax.Array, jax.Array]]:
+        carry, (metrics, bad) = update_step(collect(carry))
+        return carry, (metrics, bad, carry.env_steps)
+
+    def fused_step(
+        carry: Carry, control: ChunkControl, index: jax.Array
+    ) -> tuple[Carry, tuple[dict, jax.Array, jax.Array, jax.Array]]:
+        """Step `index` of a chunk: its env step also steps every evaluation slot's episodes, in one
+        batch (the MJX step of n + slots * m envs costs about as much as that of n on a GPU). With
+        control.train False only the evaluations move: the training state is left as it was. The
+        updates wait until learning_starts transitions are stored, as after a prefill."""
+        action, key = training_actions(carry)
+        evals = carry.evals
+        eval_action = jax.vmap(
+            lambda params, stats, obs: agent.act_deterministic(
+                carry.sac._replace(actor_params=params, obs_stats=stats), obs
+            )
+        )(evals.actor_params, evals.obs_stats, evals.env_state.obs)
+        both = jax.tree.map(
+            lambda a, b: jnp.concatenate([a, b.reshape(slots * m, *b.shape[2:])]),
+            carry.env_state,
+            evals.env_state,
+        )
+        actions = jnp.concatenate([action, eval_action.reshape(slots * m, action_size)])
+        stepped = jax.vmap(train_env.step)(both, actions)
+        env_state = jax.tree.map(lambda x: x[:local_envs], stepped)
+        eval_state = jax.tree.map(lambda x: x[local_envs:].reshape(slots, m, *x.shape[1:]), stepped)
+        running = (evals.steps_left > 0)[:, None]
+        counted = evals.alive & running  # as `evaluate` counts them
+        evals = evals._replace(
+            env_state=eval_state,
+            total=evals.total + jnp.where(counted, eval_state.reward, 0.0),
+            length=evals.length + counted.astype(jnp.int32),
+            alive=evals.alive & ~(running & (eval_state.done != 0)),
+            steps_left=jnp.maximum(evals.steps_left - 1, 0),
+        )
+        carry = carry._replace(evals=evals)
+
+        def no_updates(c: Carry):
+            shapes = jax.eval_shape(update_step, c)[1]
+            return c, jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+
+        updating = control.train & (control.env_steps + (index + 1) * n >= config.learning_starts)
+
+        def trained(c: Carry):
+            return jax.lax.cond(updating, update_step, no_updates, record(c, key, action, env_state))
+
+        carry, (metrics, bad) = jax.lax.cond(control.train, trained, no_updates, carry)
+        return carry, (metrics, bad, carry.env_steps, updating)
+
+    def begin_evaluation(carry: Carry, key: jax.Array, slot: jax.Array) -> Carry:
+        """Starts the evaluation of the agent as it is now in `slot` (none when slot < 0)."""
+
+        def begin(evals: EvalSlots) -> EvalSlots:
+            new = new_evaluation(eval_reset(jax.random.split(key, m)), carry.sac)
+            return jax.tree.map(lambda all_slots, x: all_slots.at[slot].set(x), evals, new)
+
+        return carry._replace(evals=jax.lax.cond(slot >= 0, begin, lambda evals: evals, carry.evals))
+
+    def scan_chunk(carry: Carry, step) -> tuple[Carry, dict]:
+        steps_of_chunk = jnp.arange(schedule.chunk_steps, dtype=jnp.int32)
+        carry, (metrics, bad, steps, *updated) = jax.lax.scan(step, carry, steps_of_chunk)
+        if updated:  # the mean over the steps that did update (NaN if none did)
+            weight = updated[0].astype(jnp.float32)
+            metrics = jax.tree.map(lambda x: jnp.sum(x * weight) / jnp.sum(weight), metrics)
+        else:
+            metrics = jax.tree.map(jnp.mean, metrics)
         if check_finite:
             metrics.update(guard.first_nonfinite_steps(bad, steps, carry.sac, carry.env_steps))
         return carry, metrics
+
+    def train_chunk_one(carry: Carry) -> tuple[Carry, dict]:
+        return scan_chunk(carry, train_step)
+
+    def fused_chunk_one(carry: Carry, control: ChunkControl) -> tuple[Carry, dict]:
+        carry = begin_evaluation(carry, control.eval_key, control.eval_slot)
+        return scan_chunk(carry, lambda c, index: fused_step(c, control, index))
 
     def evaluate_one(carry: Carry, key: jax.Array) -> EvalResult:
         state = jax.vmap(episode_env.reset)(jax.random.split(key, config.eval_episodes))
@@ -270,9 +419,15 @@ def make_trainer(
         (_, _, total, length), _ = jax.lax.scan(step, init, None, length=config.episode_length)
         return EvalResult(total, length)
 
-    common = dict(agent=agent, schedule=schedule, obs_size=obs_size, action_size=action_size)
+    common = dict(
+        agent=agent, schedule=schedule, obs_size=obs_size, action_size=action_size, eval_slots=slots
+    )
     init, prefill = jax.vmap(init_one), jax.vmap(prefill_one)
-    train_chunk, evaluate = jax.vmap(train_chunk_one), jax.vmap(evaluate_one)
+    evaluate = jax.vmap(evaluate_one)
+    if fused:  # the control's slot and train flag are the same for every seed
+        train_chunk = jax.vmap(fused_chunk_one, in_axes=(0, ChunkControl(0, None, None, None)))
+    else:
+        train_chunk = jax.vmap(train_chunk_one)
     if len(devices) == 1:
         return Trainer(
             init=jax.jit(init),
@@ -282,17 +437,19 @@ def make_trainer(
             **common,
         )
     mesh = Mesh(np.array(devices), (AXIS,))
+    replicated = NamedSharding(mesh, P())
     if config.device_mode == "seeds":  # every array has a leading seed axis: split it
         seeds = NamedSharding(mesh, P(AXIS))
+        chunk_in = (seeds, ChunkControl(seeds, replicated, replicated, replicated)) if fused else seeds
         return Trainer(
             init=jax.jit(init, in_shardings=seeds, out_shardings=seeds),
             prefill=jax.jit(prefill, in_shardings=seeds, out_shardings=seeds, donate_argnums=0),
-            train_chunk=jax.jit(train_chunk, in_shardings=seeds, out_shardings=seeds, donate_argnums=0),
+            train_chunk=jax.jit(train_chunk, in_shardings=chunk_in, out_shardings=seeds, donate_argnums=0),
             evaluate=jax.jit(evaluate, in_shardings=seeds, out_shardings=seeds),
             mesh=mesh,
             **common,
         )
-    specs = carry_specs(prioritized)
+    specs = carry_specs(prioritized, fused)
 
     def sharded(f, in_specs, out_specs, **jit_options):
         return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=in_specs, out_specs=out_specs), **jit_options)
@@ -300,12 +457,18 @@ def make_trainer(
     # Metrics and evaluation results are the same on every device (the update averages them, and
     # every device evaluates the same episodes with the same agent), hence replicated: P().
     init_sharded, evaluate_sharded = sharded(init, P(), specs), sharded(evaluate, (specs, P()), P())
-    replicated = NamedSharding(mesh, P())
+    if fused:
+        chunk_sharded = sharded(train_chunk, (specs, P()), (specs, P()), donate_argnums=0)
+
+        def chunk(carry, control):
+            return chunk_sharded(carry, jax.device_put(control, replicated))
+    else:
+        chunk = sharded(train_chunk, (specs,), (specs, P()), donate_argnums=0)
     return Trainer(
         # Keys made on the host become global arrays, so the same call works under jax.distributed.
         init=lambda keys: init_sharded(jax.device_put(keys, replicated)),
         prefill=sharded(prefill, (specs,), specs, donate_argnums=0),
-        train_chunk=sharded(train_chunk, (specs,), (specs, P()), donate_argnums=0),
+        train_chunk=chunk,
         evaluate=lambda carry, keys: evaluate_sharded(carry, jax.device_put(keys, replicated)),
         mesh=mesh,
         data_shards=shards,
@@ -321,7 +484,7 @@ def place(trainer: Trainer, carry: Carry) -> Carry:
     if trainer.data_shards == 1:
         specs = jax.tree.map(lambda _: P(AXIS), carry)
     else:
-        specs = carry_specs(carry.priorities is not None)
+        specs = carry_specs(carry.priorities is not None, carry.evals is not None)
     shardings = jax.tree.map(lambda spec: NamedSharding(trainer.mesh, spec), specs)
     return jax.device_put(carry, shardings)
 

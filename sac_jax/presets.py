@@ -23,6 +23,7 @@ _LOCOMOTION = dict(
     start_steps=10_000,
     learning_starts=10_000,
     eval_every=50_000,
+    fused_eval=True,
 )
 
 _PRESETS: dict[str, dict] = {

@@ -35,7 +35,7 @@ from sac_jax import guard, replay, resources
 from sac_jax.checkpoint import CheckpointError, CheckpointStore
 from sac_jax.config import TrainConfig, from_dict, to_dict
 from sac_jax.logger import RunLogger
-from sac_jax.loop import Carry, Trainer, make_trainer, place, reshard_replay, seed_keys
+from sac_jax.loop import Carry, ChunkControl, Trainer, make_trainer, place, reshard_replay, seed_keys
 from sac_jax.plotting import plot_curves, read_curve
 from sac_jax.validation import ConfigError, check_new_dir, validate
 
@@ -109,6 +109,53 @@ def _devices(config: TrainConfig, trainer: Trainer) -> str:
     return f"{trainer.mesh.size} {platform} devices ({config.device_mode} mode)"
 
 
+class _FusedRows:
+    """The rows of progress.csv whose evaluation runs inside the training chunks (config.fused_eval).
+
+    The row of chunk c (the agent after c chunks; c = 0 after the warm-up) is added when chunk c
+    ends, with that chunk's metrics, rate and wall time; its evaluation begins with the next chunk
+    in slot c % slots and the row is logged once the slot's episodes are over. The list is part of
+    each checkpoint's record, so a resumed run logs the same rows.
+    """
+
+    def __init__(self, slots: int, rows: list[dict]):
+        self.slots, self.rows = slots, [dict(row) for row in rows]
+
+    def add(self, chunk: int, metrics: dict, rate: float, wall_time: float) -> None:
+        # A metric that is NaN for every seed comes from a chunk without updates (the warm-up's).
+        measured = {name: value for name, value in metrics.items() if not np.isnan(value).all()}
+        row = dict(chunk=chunk, metrics=_plain(measured), rate=rate, wall_time=wall_time, begun=False)
+        self.rows.append(row)
+
+    def control(self, chunk: int, keys: jax.Array, train: bool, env_steps: int) -> ChunkControl:
+        """The control of the chunk after chunk `chunk` (which ended at `env_steps`): it begins the
+        evaluation of chunk `chunk`'s row unless that has begun."""
+        slot = -1
+        for row in self.rows:
+            if row["chunk"] == chunk and not row["begun"]:
+                slot, row["begun"] = chunk % self.slots, True
+                assert not any(
+                    r["begun"] and r["chunk"] % self.slots == slot for r in self.rows if r is not row
+                ), "an evaluation slot was reused before its row was logged"
+        return ChunkControl(keys, np.int32(slot), np.bool_(train), np.int32(env_steps))
+
+    def take_finished(self, carry: Carry) -> list[tuple[dict, np.ndarray, np.ndarray]]:
+        """The rows whose evaluation is over, oldest first, each with its (num_seeds, episodes)
+        returns and lengths; they leave the list."""
+        if not any(row["begun"] for row in self.rows):
+            return []
+        total, length, steps_left = jax.device_get(
+            (carry.evals.total, carry.evals.length, carry.evals.steps_left)
+        )
+        done = []
+        for row in self.rows:
+            slot = row["chunk"] % self.slots
+            if row["begun"] and not steps_left[:, slot].any():
+                done.append((row, total[:, slot], length[:, slot]))
+        self.rows = [row for row in self.rows if all(row is not d[0] for d in done)]
+        return sorted(done, key=lambda d: d[0]["chunk"])
+
+
 class _Job(NamedTuple):
     config: TrainConfig
     trainer: Trainer
@@ -135,7 +182,10 @@ def _write_json_atomically(path: str, data: dict) -> None:
 def start(
     config: TrainConfig, console: Console | None = None, should_stop: Callable[[int], bool] | None = None
 ) -> RunResult:
-    """Trains `config` from scratch in a new run directory. `should_stop(chunk)` is for tests."""
+    """Trains `config` from scratch in a new run directory.
+
+    `should_stop(chunk)`, asked before each chunk (for tests and wall-clock budgets), ends the run
+    early like a stop signal, except that a fused run first finishes the evaluations under way."""
     console = console or Console(stderr=True)
     primary = jax.process_index() == 0  # under jax.distributed only process 0 writes the run dir
     validate(config if primary else dataclasses.replace(config, output_dir=None))
@@ -259,7 +309,8 @@ def resume(
     console = console or Console(stderr=True)
     loaded = load_run(run_dir, total_steps, console, devices)
     config, record = loaded.config, loaded.record
-    if record["chunk"] >= loaded.trainer.schedule.num_chunks:
+    # A fused run stopped before its last evaluations were over still has rows to log.
+    if record["chunk"] >= loaded.trainer.schedule.num_chunks and not record.get("fused_rows"):
         raise ConfigError(
             f"--resume {run_dir}: the run is complete at {record['env_steps']:,} env steps; "
             f"pass --total-steps above {config.total_steps:,} to train longer"
@@ -304,29 +355,68 @@ def _train(
         f"transitions = {buffer_gib:.3f} GiB on {_devices(config, trainer)}; run dir {run_dir}"
     )
 
+    def env_steps_after(chunk: int) -> int:
+        return schedule.env_steps_after(chunk, config.num_envs)
+
     # Processes other than 0 (under jax.distributed) log into a scratch directory of their own.
     primary = jax.process_index() == 0
     log_dir = run_dir if primary else tempfile.mkdtemp(prefix="sac-jax-process-")
+    fused = None
     if restored is None:
         first_chunk, wall_offset = 0, 0.0
         logger = RunLogger(log_dir, seeds)
+        if config.fused_eval:
+            fused = _FusedRows(trainer.eval_slots, [])
     else:
         carry, record = restored
         first_chunk, wall_offset = record["chunk"], record["wall_time"]
-        logger = RunLogger(log_dir, seeds, resume=(*record["rows"], record["env_steps"]))
+        # Rows still waiting for their evaluation are logged again from the earliest one on.
+        waiting = record.get("fused_rows", [])
+        logged_through = min([env_steps_after(r["chunk"]) - 1 for r in waiting] + [record["env_steps"]])
+        logger = RunLogger(log_dir, seeds, resume=(*record["rows"], logged_through))
+        if config.fused_eval:
+            fused = _FusedRows(trainer.eval_slots, waiting)
         console.print(f"resuming from the checkpoint at {record['env_steps']:,} env steps")
     start_time = time.perf_counter()
 
     def elapsed() -> float:
         return wall_offset + time.perf_counter() - start_time
 
-    def evaluate(chunk: int, metrics: dict, steps_per_sec: float) -> float:
-        keys = jax.random.split(jax.random.fold_in(eval_key, chunk), config.num_seeds)
-        result = jax.device_get(trainer.evaluate(carry, keys))
-        env_steps = schedule.env_steps_after(chunk, config.num_envs)
-        logger.log(env_steps, elapsed(), result.episode_return, result.episode_length, metrics, steps_per_sec)
+    def eval_keys(chunk: int) -> jax.Array:
+        return jax.random.split(jax.random.fold_in(eval_key, chunk), config.num_seeds)
+
+    def log_row(chunk, wall_time, returns, lengths, metrics, steps_per_sec) -> float:
+        """`wall_time`: when the agent of the row was trained up to its env step; system.csv's row
+        gets the time of its measurement, now (later for a fused evaluation)."""
+        env_steps = env_steps_after(chunk)
+        logger.log(env_steps, wall_time, returns, lengths, metrics, steps_per_sec)
         logger.log_system(env_steps, elapsed(), resources.usage())
-        return float(result.episode_return.mean())
+        return float(np.mean(returns))
+
+    def evaluate(chunk: int, metrics: dict, steps_per_sec: float) -> float:
+        result = jax.device_get(trainer.evaluate(carry, eval_keys(chunk)))
+        return log_row(chunk, elapsed(), result.episode_return, result.episode_length, metrics, steps_per_sec)
+
+    def report(chunk: int, last_return: float, metrics: dict, rate: float) -> None:
+        if rate == 0:  # the warm-up's row
+            return
+        losses = "".join(
+            f"  {label} {float(np.mean(metrics[name])):.3g}"
+            for label, name in (("critic", "critic_loss"), ("alpha", "alpha"))
+            if name in metrics
+        )
+        progress.console.print(
+            f"steps {env_steps_after(chunk):>10,}  return {last_return:10.1f}{losses}  {rate:,.0f} steps/s"
+        )
+
+    def log_finished() -> float | None:
+        """Logs the fused evaluations that are over; the return of the newest, None if none was."""
+        last = None
+        for row, returns, lengths in fused.take_finished(carry):
+            metrics = {name: np.asarray(value) for name, value in row["metrics"].items()}
+            last = log_row(row["chunk"], row["wall_time"], returns, lengths, metrics, row["rate"])
+            report(row["chunk"], last, metrics, row["rate"])
+        return last
 
     store = CheckpointStore(run_dir, keep=config.keep_checkpoints) if primary else None
     saved_chunk = first_chunk if restored is not None else None
@@ -336,21 +426,22 @@ def _train(
         writes the checkpoint first); resuming evaluates and logs that row."""
         nonlocal saved_chunk
         logger.flush()
-        env_steps = schedule.env_steps_after(chunk, config.num_envs)
         record = dict(
             config=to_dict(config),
             chunk=chunk,
-            env_steps=env_steps,
+            env_steps=env_steps_after(chunk),
             wall_time=elapsed(),
             rows=list(logger.rows),
             data_shards=trainer.data_shards,
         )
         if pending is not None:
             record["pending_row"] = pending
+        if fused is not None:
+            record["fused_rows"] = [dict(row) for row in fused.rows]
         # Several processes: every one takes part in gathering the global arrays; process 0 writes.
         whole = multihost_utils.process_allgather(carry, tiled=True) if jax.process_count() > 1 else carry
         if store is not None:
-            store.save(env_steps, whole, record)
+            store.save(env_steps_after(chunk), whole, record)
         saved_chunk = chunk
 
     try:
@@ -358,26 +449,34 @@ def _train(
             if store is not None:
                 cleanup.callback(store.close)
             cleanup.callback(logger.close)
+            last_return = float("nan")
             if restored is None:
-                carry = trainer.prefill(trainer.init(seed_keys(config.seed, config.num_seeds)))
-                last_return = evaluate(0, {}, 0.0)
-                console.print(
-                    f"warm-up of {schedule.env_steps_after(0, config.num_envs):,} steps and compile: "
-                    f"{elapsed():.1f} s; return {last_return:.1f}"
-                )
+                carry = trainer.init(seed_keys(config.seed, config.num_seeds))
+                if schedule.prefill_steps:  # none in a fused run: its first chunk collects the warm-up
+                    carry = trainer.prefill(carry)
+                if fused is None:
+                    last_return = evaluate(0, {}, 0.0)
+                    console.print(
+                        f"warm-up of {env_steps_after(0):,} steps and compile: {elapsed():.1f} s; "
+                        f"return {last_return:.1f}"
+                    )
+                else:  # the first chunk collects the warm-up and evaluates the untrained agent
+                    fused.add(0, {}, 0.0, elapsed())
+                    console.print(
+                        f"set-up: {elapsed():.1f} s; the first chunk collects the warm-up of "
+                        f"{config.learning_starts:,} steps and compiles; evaluations run alongside training"
+                    )
             elif "pending_row" in record:  # the row of the chunk a stop checkpointed unevaluated
                 pending = record["pending_row"]
                 metrics = {name: np.asarray(value) for name, value in pending["metrics"].items()}
                 last_return = evaluate(first_chunk, metrics, pending["rate"])
-            else:
-                last_return = float("nan")
             chunk = first_chunk
             try:
                 with _progress(console) as progress:
                     task = progress.add_task(
                         config.env,
-                        total=schedule.env_steps_after(schedule.num_chunks, config.num_envs),
-                        completed=schedule.env_steps_after(chunk, config.num_envs),
+                        total=env_steps_after(schedule.num_chunks),
+                        completed=env_steps_after(chunk),
                         rate=0.0,
                         last=last_return,
                     )
@@ -386,36 +485,51 @@ def _train(
                             stop_request.signal_name = "request"
                             break
                         t0 = time.perf_counter()
-                        new_carry, metrics = trainer.train_chunk(carry)
+                        if fused is None:
+                            new_carry, metrics = trainer.train_chunk(carry)
+                        else:
+                            control = fused.control(chunk, eval_keys(chunk), True, env_steps_after(chunk))
+                            new_carry, metrics = trainer.train_chunk(carry, control)
                         metrics = jax.device_get(metrics)
                         carry = new_carry
                         guard.check(metrics, seeds)
                         chunk += 1
                         rate = chunk_env_steps / (time.perf_counter() - t0)
-                        if stop_request.signal_name and chunk < schedule.num_chunks:
+                        if fused is not None:
+                            fused.add(chunk, metrics, rate, elapsed())
+                            newest = log_finished()
+                            last_return = last_return if newest is None else newest
+                        elif stop_request.signal_name and chunk < schedule.num_chunks:
                             # Stopping (a preemption's grace period is often 30 s): the chunk is
                             # made safe before its evaluation, which can take as long as the chunk.
                             # (The last chunk ends the run as usual: a complete run has no row to redo.)
                             save(chunk, pending=dict(metrics=_plain(metrics), rate=rate))
-                        last_return = evaluate(chunk, metrics, rate)
+                        if fused is None:
+                            last_return = evaluate(chunk, metrics, rate)
+                            report(chunk, last_return, metrics, rate)
+                        # A fused run's last checkpoint waits for its last evaluations (below).
                         due = chunk % checkpoint_chunks == 0 or chunk == schedule.num_chunks
-                        if due and saved_chunk != chunk:
+                        final_fused = fused is not None and chunk == schedule.num_chunks
+                        if due and saved_chunk != chunk and not final_fused:
                             save(chunk)
-                        steps = schedule.env_steps_after(chunk, config.num_envs)
-                        progress.update(task, completed=steps, rate=rate, last=last_return)
-                        progress.console.print(
-                            f"steps {steps:>10,}  return {last_return:10.1f}  "
-                            f"critic {float(np.mean(metrics['critic_loss'])):.3g}  "
-                            f"alpha {float(np.mean(metrics['alpha'])):.3g}  {rate:,.0f} steps/s"
-                        )
+                        progress.update(task, completed=env_steps_after(chunk), rate=rate, last=last_return)
+                    # The end of a fused run (or a should_stop): the evaluations under way are stepped
+                    # to their end. A stop signal leaves them to the resumed run.
+                    ending = chunk == schedule.num_chunks or stop_request.signal_name == "request"
+                    finishing = fused is not None and ending
+                    while finishing and fused.rows and stop_request.signal_name in (None, "request"):
+                        control = fused.control(chunk, eval_keys(chunk), False, env_steps_after(chunk))
+                        carry, _ = trainer.train_chunk(carry, control)
+                        newest = log_finished()
+                        last_return = last_return if newest is None else newest
+                        progress.update(task, last=last_return)
                 if saved_chunk != chunk:
                     save(chunk)
             except guard.DivergenceError as e:
                 if saved_chunk is None:
                     kept = "no checkpoint had been written yet"
                 else:
-                    kept_steps = schedule.env_steps_after(saved_chunk, config.num_envs)
-                    kept = f"the last good checkpoint ({kept_steps:,} env steps) is kept"
+                    kept = f"the last good checkpoint ({env_steps_after(saved_chunk):,} env steps) is kept"
                 raise DivergedError(
                     f"{e}; the run stopped and {kept} in {run_dir}; lower the learning rates or "
                     "--reward-scale, or start again with another seed"
