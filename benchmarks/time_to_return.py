@@ -7,7 +7,9 @@
 Trains the seeds vmapped in one program (`train.py`'s loop, evaluation after every chunk) and
 stops at the wall-clock budget or at the end of the preset's steps. A seed reaches the target at
 the first evaluation whose mean deterministic return is at least `--target`; the time is the run's
-wall time at that row. Presets: `fast` and `classic` (sac_jax/presets.py), or the env's default
+wall time at that row, when the agent had trained that far. With fused evaluation (the locomotion
+presets) that row's episodes end up to a few chunks later: `known_s` is the wall time then, from
+system.csv. Presets: `fast` and `classic` (sac_jax/presets.py), or the env's default
 (`--preset <env>`). Flags after `--` override fields as in train.py, e.g. `-- --batch-size 4096`.
 Writes the run under benchmarks/results/time_to_return/ (progress.csv, curve.png, config.json; no
 checkpoints kept) and a JSON summary; prints a table last.
@@ -34,13 +36,20 @@ from sac_jax import presets, run  # noqa: E402
 
 
 def first_reaching(progress_csv: str, target: float) -> dict[int, dict]:
-    """Per seed, the first progress row whose mean return is >= target (seeds never reaching it omitted)."""
+    """Per seed, the first progress row whose mean return is >= target (seeds never reaching it
+    omitted), with the wall time at which its evaluation was over (system.csv's row, if present)."""
+    known: dict[int, float] = {}
+    system_csv = os.path.join(os.path.dirname(progress_csv), "system.csv")
+    if os.path.exists(system_csv):
+        with open(system_csv, newline="") as f:
+            known = {int(row["env_steps"]): float(row["wall_time"]) for row in csv.DictReader(f)}
     hits: dict[int, dict] = {}
     with open(progress_csv, newline="") as f:
         for row in csv.DictReader(f):
-            seed = int(row["seed"])
+            seed, steps = int(row["seed"]), int(row["env_steps"])
             if seed not in hits and float(row["eval_return_mean"]) >= target:
-                hits[seed] = dict(env_steps=int(row["env_steps"]), wall_time=float(row["wall_time"]))
+                wall = float(row["wall_time"])
+                hits[seed] = dict(env_steps=steps, wall_time=wall, known_s=known.get(steps, wall))
     return hits
 
 
@@ -103,12 +112,13 @@ def main() -> None:
     print(
         f"\n{args.env} / {args.preset} on {device}: target {args.target:,.0f}, budget {args.budget_s:.0f} s"
     )
-    print(f"{'seed':>4} {'final return':>13} {'reached at env steps':>21} {'wall s':>8}")
+    print(f"{'seed':>4} {'final return':>13} {'reached at env steps':>21} {'wall s':>8} {'known s':>8}")
     for seed in sorted(finals):
         hit = hits.get(seed)
         steps = f"{hit['env_steps']:,}" if hit else "not reached"
         wall = f"{hit['wall_time']:.0f}" if hit else "-"
-        print(f"{seed:>4} {finals[seed]:>13,.1f} {steps:>21} {wall:>8}")
+        known = f"{hit['known_s']:.0f}" if hit else "-"
+        print(f"{seed:>4} {finals[seed]:>13,.1f} {steps:>21} {wall:>8} {known:>8}")
     print(f"written to {run_dir}")
 
 

@@ -110,7 +110,12 @@ class TrainConfig:
     training envs, instead of in a program of their own between chunks. Each evaluation still
     follows the policy of the step it is logged at; its row is written once its episodes are over,
     ceil(episode_length / (eval_every / num_envs)) chunks later. Worth it where an env step costs
-    about the same for a few more envs (MJX on a GPU): the evaluation then costs almost nothing."""
+    about the same for a few more envs (MJX on a GPU): the evaluation then costs almost nothing.
+    A fused run has no separate warm-up program either: its first chunk collects the warm-up (the
+    updates start once learning_starts transitions are stored), so its rows fall at 0, eval_every,
+    2 eval_every, ... The fused step batches differently from the separate one, so a fused run's
+    numbers differ from a separate run's by float rounding (then chaos). On several devices in
+    data mode every device steps all the episodes, in a batch of their own."""
     checkpoint_every: int = 100_000
     """Environment steps between full-state checkpoints, rounded up to whole chunks (eval_every);
     one is also written at the end and when the run is interrupted."""

@@ -341,15 +341,17 @@ def make_trainer(
                 carry.sac._replace(actor_params=params, obs_stats=stats), obs
             )
         )(evals.actor_params, evals.obs_stats, evals.env_state.obs)
-        both = jax.tree.map(
-            lambda a, b: jnp.concatenate([a, b.reshape(slots * m, *b.shape[2:])]),
-            carry.env_state,
-            evals.env_state,
-        )
-        actions = jnp.concatenate([action, eval_action.reshape(slots * m, action_size)])
-        stepped = jax.vmap(train_env.step)(both, actions)
-        env_state = jax.tree.map(lambda x: x[:local_envs], stepped)
-        eval_state = jax.tree.map(lambda x: x[local_envs:].reshape(slots, m, *x.shape[1:]), stepped)
+        flat_evals = jax.tree.map(lambda x: x.reshape(slots * m, *x.shape[2:]), evals.env_state)
+        flat_actions = eval_action.reshape(slots * m, action_size)
+        if axis:  # data-parallel: one batch would make the replicated episodes device-varying
+            env_state = jax.vmap(train_env.step)(carry.env_state, action)
+            eval_flat = jax.vmap(train_env.step)(flat_evals, flat_actions)
+        else:
+            both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), carry.env_state, flat_evals)
+            stepped = jax.vmap(train_env.step)(both, jnp.concatenate([action, flat_actions]))
+            env_state = jax.tree.map(lambda x: x[:local_envs], stepped)
+            eval_flat = jax.tree.map(lambda x: x[local_envs:], stepped)
+        eval_state = jax.tree.map(lambda x: x.reshape(slots, m, *x.shape[1:]), eval_flat)
         running = (evals.steps_left > 0)[:, None]
         counted = evals.alive & running  # as `evaluate` counts them
         evals = evals._replace(

@@ -6,6 +6,7 @@ is fixed when JAX starts). Each case raises on failure and prints one JSON line 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
@@ -123,6 +124,36 @@ def trainer(mode: str = "data", sampling: str = "uniform") -> dict:
         assert carry.sac.log_alpha.sharding.spec[0] == "devices"  # one seed per device
         assert len(carry.sac.log_alpha.sharding.device_set) == jax.device_count()
     return {"critic_loss": float(np.mean(metrics["critic_loss"]))}
+
+
+def fused(mode: str) -> dict:
+    """A fused evaluation on every device equals the separate evaluation of the same agents on the
+    same devices: in data mode each device steps the (replicated) episodes beside its own envs."""
+    import envs
+    from sac_jax.config import SACConfig, TrainConfig
+    from sac_jax.loop import ChunkControl, make_trainer, seed_keys
+
+    sac = SACConfig(hidden_sizes=(8,), batch_size=16, normalize_observations=True)
+    seeds = 2 if mode == "data" else jax.device_count()
+    config = TrainConfig(**SMALL, num_seeds=seeds, device_mode=mode, sac=sac, fused_eval=True)
+    separate = make_trainer(dataclasses.replace(config, fused_eval=False), envs.make("pendulum"))
+    t = make_trainer(config, envs.make("pendulum"))
+    keys = jax.random.split(jax.random.PRNGKey(1), seeds)
+
+    def control(slot, train, chunk):
+        return ChunkControl(keys, np.int32(slot), np.bool_(train), np.int32(chunk * 200))
+
+    carry = t.init(seed_keys(0, seeds))
+    for chunk in range(2):  # 400 env steps: updates from step 200 on
+        carry, metrics = t.train_chunk(carry, control(-1, True, chunk))
+    assert np.all(np.isfinite(np.asarray(metrics["critic_loss"])))
+    expected = jax.device_get(separate.evaluate(carry._replace(evals=None), keys))
+    carry, _ = t.train_chunk(carry, control(0, True, 2))  # 50 steps: the episodes end in this chunk
+    assert not np.asarray(carry.evals.steps_left).any()
+    np.testing.assert_array_equal(np.asarray(carry.evals.total)[:, 0], expected.episode_return)
+    if mode == "data":
+        _replicas_equal((carry.sac, carry.evals))
+    return {"return": float(np.mean(expected.episode_return))}
 
 
 def _rows(buffer) -> np.ndarray:

@@ -50,6 +50,11 @@ def test_a_short_pendulum_run_on_four_devices(mode, sampling):
     assert result["critic_loss"] > 0
 
 
+@pytest.mark.parametrize("mode", ["data", "seeds"])
+def test_a_fused_evaluation_on_four_devices_is_the_separate_one(mode):
+    assert np.isfinite(run_case("fused", mode)["return"])
+
+
 FOUR = TrainConfig(env="pendulum", num_envs=8, buffer_size=1000, sac=SACConfig(batch_size=64))
 
 

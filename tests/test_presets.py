@@ -36,7 +36,10 @@ def test_time_to_return_reads_the_first_row_at_the_target(tmp_path):
         "3000,30.0,0,-100\n3000,30.0,1,-350\n"
     )
     assert first_reaching(str(progress), -300) == {
-        1: dict(env_steps=1000, wall_time=10.0),
-        0: dict(env_steps=2000, wall_time=20.0),
+        1: dict(env_steps=1000, wall_time=10.0, known_s=10.0),
+        0: dict(env_steps=2000, wall_time=20.0, known_s=20.0),
     }
     assert final_returns(str(progress)) == {0: -100.0, 1: -350.0}
+    # A fused run's evaluation ends after the agent's row time: system.csv says when.
+    (tmp_path / "system.csv").write_text("env_steps,wall_time\n1000,31.5\n2000,42.0\n3000,50.0\n")
+    assert first_reaching(str(progress), -300)[0] == dict(env_steps=2000, wall_time=20.0, known_s=42.0)
