@@ -6,7 +6,8 @@ update per transition, Brax's published SAC setting). An MJX step of the project
 long for 128 environments as for 32 on a GPU (the solver's iterations are latency-bound), so four
 times the environments cost little wall time while the update-to-data ratio stays the same.
 Evaluation (10 deterministic episodes of 1,000 sequential steps) is latency-bound too: about 26 s on
-an H200, the wall time of about 70,000 training steps of the Ant, hence one every 50,000 only.
+an H200 as a program of its own, the wall time of about 70,000 training steps of the Ant; hence one
+every 50,000 steps, fused into the training steps (`fused_eval`: its envs ride in the same batch).
 `--num-envs 1 --updates-per-step 1` gives the classic setting.
 """
 

@@ -25,6 +25,13 @@ def test_settings_apply_on_top_of_the_environment_preset():
         validate(config)
 
 
+def test_the_mjx_locomotion_presets_fuse_evaluation_into_training_and_the_cheap_tasks_do_not():
+    for env in ("ant", "halfcheetah", "hopper", "walker2d", "humanoid", "brax-ant"):
+        assert presets.preset(env).fused_eval and presets.named("fast", env).fused_eval
+    for env in ("pendulum", "inverted_pendulum", "inverted_double_pendulum"):
+        assert not presets.preset(env).fused_eval
+
+
 def test_time_to_return_reads_the_first_row_at_the_target(tmp_path):
     from time_to_return import final_returns, first_reaching
 
