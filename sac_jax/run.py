@@ -409,9 +409,8 @@ def _train(
             f"steps {env_steps_after(chunk):>10,}  return {last_return:10.1f}{losses}  {rate:,.0f} steps/s"
         )
 
-    def log_finished() -> float | None:
-        """Logs the fused evaluations that are over; the return of the newest, None if none was."""
-        last = None
+    def log_finished(last: float) -> float:
+        """Logs the fused evaluations that are over; the return of the newest, `last` if none was."""
         for row, returns, lengths in fused.take_finished(carry):
             metrics = {name: np.asarray(value) for name, value in row["metrics"].items()}
             last = log_row(row["chunk"], row["wall_time"], returns, lengths, metrics, row["rate"])
@@ -497,14 +496,14 @@ def _train(
                         rate = chunk_env_steps / (time.perf_counter() - t0)
                         if fused is not None:
                             fused.add(chunk, metrics, rate, elapsed())
-                            newest = log_finished()
-                            last_return = last_return if newest is None else newest
-                        elif stop_request.signal_name and chunk < schedule.num_chunks:
-                            # Stopping (a preemption's grace period is often 30 s): the chunk is
-                            # made safe before its evaluation, which can take as long as the chunk.
-                            # (The last chunk ends the run as usual: a complete run has no row to redo.)
-                            save(chunk, pending=dict(metrics=_plain(metrics), rate=rate))
-                        if fused is None:
+                            last_return = log_finished(last_return)
+                        else:
+                            if stop_request.signal_name and chunk < schedule.num_chunks:
+                                # Stopping (a preemption's grace period is often 30 s): the chunk is
+                                # made safe before its evaluation, which can take as long as the
+                                # chunk. (The last chunk ends the run as usual: a complete run has
+                                # no row to redo.)
+                                save(chunk, pending=dict(metrics=_plain(metrics), rate=rate))
                             last_return = evaluate(chunk, metrics, rate)
                             report(chunk, last_return, metrics, rate)
                         # A fused run's last checkpoint waits for its last evaluations (below).
@@ -520,8 +519,7 @@ def _train(
                     while finishing and fused.rows and stop_request.signal_name in (None, "request"):
                         control = fused.control(chunk, eval_keys(chunk), False, env_steps_after(chunk))
                         carry, _ = trainer.train_chunk(carry, control)
-                        newest = log_finished()
-                        last_return = last_return if newest is None else newest
+                        last_return = log_finished(last_return)
                         progress.update(task, last=last_return)
                 if saved_chunk != chunk:
                     save(chunk)
