@@ -17,16 +17,27 @@ env and one update per step; `classic` is today's twin-Q SAC at the same schedul
 field changed; flags after `--` override further fields as in train.py. The seeds of a variant
 train together in one compiled program (vmap); variants run one after another, since each changes
 the networks' shapes or functions. Writes, under benchmarks/results/ablations/<env>-<study>/: one run
-directory per variant (config.json, progress.csv with a row per evaluation and seed), the figure in
-the report's form (<env>-<study>.png/.svg: mean over seeds, min-max band), and summary.json plus a
-markdown table of final returns and wall times. Prints the table last.
+directory per variant (config.json, progress.csv with a row per evaluation and seed, variant.json
+with its label, wall time and device), the figure in the report's form (<env>-<study>.png/.svg:
+mean over seeds, min-max band), and summary.json plus a markdown table of final returns and wall
+times. Prints the table last.
+
+A study can be split over several jobs (a GPU job of limited length, say):
+    python benchmarks/ablations.py --study hidden_size --env ant --variants 0 1 --jobs 2
+    python benchmarks/ablations.py --study hidden_size --env ant --variants 2
+Each call trains only the variants it names (never one whose directory exists) and redraws the figure
+and table from every finished variant of the study; `--collect` only redraws. `--jobs N` trains N
+variants at once, each in a process of its own: their compiles overlap on the host's cores, and
+on a GPU each process gets 1/N of the memory XLA would otherwise take (XLA_PYTHON_CLIENT_MEM_FRACTION).
 """
 
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import dataclasses
 import json
+import multiprocessing
 import os
 import shutil
 import sys
@@ -37,10 +48,15 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from rich.console import Console  # noqa: E402
+from throughput import commit, device_name  # noqa: E402
 
-from sac_jax import presets, run  # noqa: E402
+import envs  # noqa: E402
+from sac_jax import compile_cache, presets, run  # noqa: E402
 from sac_jax.config import TrainConfig  # noqa: E402
 from sac_jax.plotting import plot_curves, read_curve  # noqa: E402
+from sac_jax.validation import ConfigError, validate  # noqa: E402
+
+VARIANT_FILE = "variant.json"  # written last in a variant's directory: the variant finished
 
 # study -> [(label, {field: value} on TrainConfig, {field: value} on SACConfig)]
 STUDIES: dict[str, list[tuple[str, dict, dict]]] = {
@@ -96,6 +112,83 @@ def markdown_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def train_variant(config: TrainConfig, label: str, setting: dict, log_path: str | None = None) -> dict:
+    """Trains one variant into config.output_dir and writes its variant.json (label, wall time,
+    device, commit and `setting`: how the study was called); returns its table row. With `log_path`
+    the run's console goes to that file (a variant trained in a process of its own)."""
+    compile_cache.enable()
+    log = open(log_path, "w") if log_path else None
+    console = Console(file=log, width=100) if log else Console(stderr=True)
+    started = time.perf_counter()
+    try:
+        run.start(config, console=console)
+    finally:
+        if log:
+            log.close()
+    wall_s = time.perf_counter() - started
+    run_dir = config.output_dir
+    shutil.rmtree(os.path.join(run_dir, "checkpoints"), ignore_errors=True)  # large, not a result
+    record = dict(label=label, wall_s=round(wall_s, 1), device=device_name(), commit=commit(), **setting)
+    with open(os.path.join(run_dir, VARIANT_FILE), "w") as f:
+        json.dump(record, f, indent=2)
+    return summarise(label, run_dir, wall_s)
+
+
+def _train_in_child(config: TrainConfig, label: str, setting: dict, log_path: str) -> dict:
+    # Read when the child's backend starts, i.e. after this: each of N processes takes 1/N.
+    os.environ.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{0.9 / setting['jobs']:.3f}")
+    return train_variant(config, label, setting, log_path)
+
+
+def describe(setting: dict) -> str:
+    overrides = f" {' '.join(setting['overrides'])}" if setting["overrides"] else ""
+    return (
+        f"base `{setting['base']}{overrides}`, {setting['seeds']} seeds, {setting['steps']:,} env steps each"
+    )
+
+
+def collect(study_dir: str, study: str, env: str) -> list[dict]:
+    """Redraws the study's figure, summary.json and summary.md from its finished variants."""
+    rows, curves, records, missing = [], [], [], []
+    for index, (label, _, _) in enumerate(STUDIES[study]):
+        run_dir = os.path.join(study_dir, f"variant{index}")
+        try:
+            with open(os.path.join(run_dir, VARIANT_FILE)) as f:
+                record = json.load(f)
+        except FileNotFoundError:
+            missing.append(label)
+            continue
+        rows.append(dict(summarise(label, run_dir, record["wall_s"]), device=record["device"]))
+        records.append(record)
+        curves.append((label, os.path.join(run_dir, "progress.csv")))
+    if not rows:
+        return rows
+    figure = os.path.join(study_dir, f"{env}-{study}")
+    plot_curves(curves, [figure + ".png", figure + ".svg"], title=f"{env}: {study.replace('_', ' ')}")
+    settings = sorted({describe(r) for r in records})
+    devices = ", ".join(sorted({r["device"] for r in records}))
+    summary = dict(study=study, env=env, device=devices, settings=settings, rows=rows, not_run=missing)
+    with open(os.path.join(study_dir, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    notes = []
+    if len(settings) > 1:
+        notes.append(f"The variants were trained at different settings: {'; '.join(settings)}.")
+    for r in records:
+        if r["jobs"] > 1:
+            notes.append(f"{r['label']}: trained beside other variants ({r['jobs']} processes at once).")
+    if missing:
+        notes.append(f"Not run yet: {', '.join(missing)}.")
+    with open(os.path.join(study_dir, "summary.md"), "w") as f:
+        f.write(f"{env}, {study}: {settings[0]}, on {devices}\n\n{markdown_table(rows)}\n")
+        f.write("".join(f"\n{n}" for n in notes) + ("\n" if notes else ""))
+    return rows
+
+
+def fail(message: str) -> None:
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -106,19 +199,44 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1_000_000, help="env steps per seed")
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--eval-every", type=int, default=None, help="default: the base preset's")
+    parser.add_argument(
+        "--variants", type=int, nargs="+", default=None, help="indices to train (default: all)"
+    )
+    parser.add_argument("--jobs", type=int, default=1, help="variants trained at once, one process each")
+    parser.add_argument("--collect", action="store_true", help="only redraw the figure and table")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "ablations"))
     args, extra = parser.parse_known_args()
     extra = [a for a in extra if a != "--"]
+    variants = STUDIES[args.study]
+    indices = list(range(len(variants))) if args.variants is None else args.variants
+    bad = [i for i in indices if not 0 <= i < len(variants)]
+    if bad or len(set(indices)) != len(indices):
+        fail(f"--variants {' '.join(map(str, indices))}: pick distinct indices in 0..{len(variants) - 1}")
+    if args.jobs < 1:
+        fail(f"--jobs must be at least 1, got {args.jobs}")
+    study_dir = os.path.join(args.out, f"{args.env}-{args.study}")
+    if args.collect:
+        rows = collect(study_dir, args.study, args.env)
+        if not rows:
+            fail(f"{study_dir} holds no finished variant; train one first")
+        print(markdown_table(rows))
+        return
 
+    if args.base not in presets.SETTINGS and args.base not in envs.names():
+        fail(
+            f"--base {args.base!r} is unknown; use a setting ({', '.join(presets.SETTINGS)}) or an env's name"
+        )
     base = presets.named(args.base, args.env)
     if extra:
         import tyro
 
         base = tyro.cli(TrainConfig, default=base, args=extra, config=(tyro.conf.OmitArgPrefixes,))
-    study_dir = os.path.join(args.out, f"{args.env}-{args.study}")
-    if os.path.exists(study_dir):
-        sys.exit(f"error: {study_dir} exists; move it away or pass --out")
-    os.makedirs(study_dir)
+    taken = [i for i in indices if os.path.exists(os.path.join(study_dir, f"variant{i}"))]
+    if taken:
+        fail(
+            f"{study_dir}: variant(s) {' '.join(map(str, taken))} exist; "
+            "leave them out of --variants, move them away, or pass --out"
+        )
     common = dict(
         total_steps=args.steps,
         num_seeds=args.seeds,
@@ -127,35 +245,53 @@ def main() -> None:
         learning_starts=min(base.learning_starts, args.steps),
         **({"eval_every": args.eval_every} if args.eval_every else {}),
     )
-    rows, curves = [], []
-    for index, (label, train_fields, sac_fields) in enumerate(STUDIES[args.study]):
-        run_dir = os.path.join(study_dir, f"variant{index}")
-        config = variant_config(base, train_fields, sac_fields, output_dir=run_dir, **common)
-        started = time.perf_counter()
-        run.start(config, console=Console(stderr=True))
-        shutil.rmtree(os.path.join(run_dir, "checkpoints"), ignore_errors=True)  # large, not a result
-        rows.append(summarise(label, run_dir, time.perf_counter() - started))
-        curves.append((label, os.path.join(run_dir, "progress.csv")))
-        print(json.dumps(rows[-1]), flush=True)
+    configs = {}
+    for i in indices:
+        label, train_fields, sac_fields = variants[i]
+        run_dir = os.path.join(study_dir, f"variant{i}")
+        configs[i] = (label, variant_config(base, train_fields, sac_fields, output_dir=run_dir, **common))
+    try:
+        for _, config in configs.values():
+            validate(config)
+    except ConfigError as e:
+        fail(str(e))
+    os.makedirs(study_dir, exist_ok=True)
 
-    figure = os.path.join(study_dir, f"{args.env}-{args.study}")
-    plot_curves(
-        curves, [figure + ".png", figure + ".svg"], title=f"{args.env}: {args.study.replace('_', ' ')}"
-    )
-    import jax
+    jobs = min(args.jobs, len(indices))
+    setting = dict(base=args.base, overrides=extra, seeds=args.seeds, steps=args.steps, jobs=jobs)
+    started, failed = time.perf_counter(), []
+    if jobs == 1:
+        for label, config in configs.values():
+            print(json.dumps(train_variant(config, label, setting)), flush=True)
+    else:
+        # Each process its own: shapes and functions differ, so the variants cannot share a program.
+        spawn = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=spawn) as pool:
+            futures = {}
+            for i, (label, config) in configs.items():
+                log_path = os.path.join(study_dir, f"variant{i}.log")
+                future = pool.submit(_train_in_child, config, label, setting, log_path)
+                futures[future] = (label, log_path)
+            for future in concurrent.futures.as_completed(futures):
+                label, log_path = futures[future]
+                try:
+                    print(json.dumps(future.result()), flush=True)
+                except Exception as e:  # the others go on; this one's log says what happened
+                    failed.append(label)
+                    print(f"error: variant {label!r} failed ({type(e).__name__}: {e}); see {log_path}")
+    elapsed = time.perf_counter() - started
 
-    device = getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform)
-    summary = dict(study=args.study, env=args.env, base=args.base, device=device, steps=args.steps, rows=rows)
-    with open(os.path.join(study_dir, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=2)
-    table = markdown_table(rows)
-    with open(os.path.join(study_dir, "summary.md"), "w") as f:
-        f.write(f"{args.env}, {args.study}, base `{args.base}`, {args.seeds} seeds, on {device}\n\n{table}\n")
+    rows = collect(study_dir, args.study, args.env)
+    if not rows:
+        sys.exit(1)
     ranking = sorted(rows, key=lambda r: -r["final_mean"])
-    print(f"\n{args.env} / {args.study} on {device} ({args.seeds} seeds, {args.steps:,} steps each)")
-    print(table)
+    trained = f"{len(indices)} variant(s) trained in {elapsed / 60:.1f} min ({jobs} at once)"
+    print(f"\n{args.env}, {args.study}: {describe(setting)}; {trained}")
+    print(markdown_table(rows))
     print(f"best final mean: {ranking[0]['label']} ({np.round(ranking[0]['final_mean'], 1)})")
     print(f"written to {study_dir}")
+    if failed:
+        sys.exit(f"{len(failed)} variant(s) failed: {', '.join(failed)}")
 
 
 if __name__ == "__main__":

@@ -1,10 +1,13 @@
 """The ablation runner's studies: every variant is a valid config that changes only its field."""
 
 import dataclasses
+import json
 import os
+import subprocess
 import sys
 
 import pytest
+from runs import ROOT, progress_rows  # noqa: E402
 
 from sac_jax import presets
 from sac_jax.validation import validate
@@ -44,3 +47,42 @@ def test_summary_reads_final_returns_per_seed(tmp_path):
         40.0,
     )
     assert "| x | 2,000 | 40 (30, 50) | 40 | 2 | 1.5 min |" in markdown_table([row])
+
+
+def _ablations(*args, out):
+    flags = ["--study", "optimizer", "--env", "pendulum", "--base", "pendulum", "--steps", "400"]
+    flags += ["--seeds", "1", "--eval-every", "200", "--out", str(out), *args]
+    flags += ["--", "--learning-starts", "100", "--start-steps", "100", "--eval-episodes", "1"]
+    env = dict(os.environ, SAC_JAX_CACHE_DIR=str(out / "xla"))
+    script = os.path.join(ROOT, "benchmarks", "ablations.py")
+    return subprocess.run([sys.executable, script, *flags], capture_output=True, text=True, env=env)
+
+
+def test_a_study_split_over_calls_and_processes_equals_one_trained_alone(tmp_path):
+    alone, split = tmp_path / "alone", tmp_path / "split"
+    assert _ablations("--variants", "1", out=alone).returncode == 0
+    first = _ablations("--variants", "1", "0", "--jobs", "2", out=split)
+    assert first.returncode == 0, first.stderr[-2000:]
+    study = split / "pendulum-optimizer"
+    # The same variant, in a process of its own beside another, learns exactly the same.
+    assert progress_rows(alone / "pendulum-optimizer" / "variant1") == progress_rows(study / "variant1")
+    records = [json.loads((study / f"variant{i}" / "variant.json").read_text()) for i in (0, 1)]
+    assert [(r["label"], r["jobs"], r["seeds"], r["steps"]) for r in records] == [
+        ("Adam", 2, 1, 400),
+        ("AMSGrad", 2, 1, 400),
+    ]
+    summary = (study / "summary.md").read_text()
+    assert "| Adam |" in summary and "| AMSGrad |" in summary and "Not run yet" not in summary
+
+    # A variant that exists is never trained again: one line, status 2, nothing touched.
+    before = {p: p.stat().st_mtime_ns for p in study.rglob("*")}
+    again = _ablations("--variants", "0", out=split)
+    assert again.returncode == 2
+    assert again.stderr.strip().count("\n") == 0 and "variant(s) 0 exist" in again.stderr
+    assert {p: p.stat().st_mtime_ns for p in study.rglob("*")} == before
+
+    # --collect redraws the same table from the finished variants.
+    (study / "summary.md").unlink()
+    collected = _ablations("--collect", out=split)
+    assert collected.returncode == 0, collected.stderr[-2000:]
+    assert (study / "summary.md").read_text() == summary
