@@ -15,10 +15,11 @@ Studies and their variants (the report's, plus the buffer sampling it points to)
 Every variant starts from `--base` (default `report`: the report's own algorithm and schedule, one
 env and one update per step; `classic` is today's twin-Q SAC at the same schedule) with the study's
 field changed; flags after `--` override further fields as in train.py. The seeds of a variant
-train together in one compiled program (vmap); variants run one after another, since each changes
-the networks' shapes or functions. Writes, under benchmarks/results/ablations/<env>-<study>/: one run
-directory per variant (config.json, progress.csv with a row per evaluation and seed, variant.json
-with its label, wall time and device), the figure in the report's form (<env>-<study>.png/.svg:
+train together in one compiled program (vmap); variants cannot share one, since each changes the
+networks' shapes or functions, so they run one after another (or N at once, `--jobs`). Writes,
+under benchmarks/results/ablations/<env>-<study>/: one run directory per variant (config.json,
+progress.csv with a row per evaluation and seed, variant.json with its label, wall time, device,
+commit and the call's setting), the figure in the report's form (<env>-<study>.png/.svg:
 mean over seeds, min-max band), and summary.json plus a markdown table of final returns and wall
 times. Prints the table last.
 
@@ -28,7 +29,7 @@ A study can be split over several jobs (a GPU job of limited length, say):
 Each call trains only the variants it names (never one whose directory exists) and redraws the figure
 and table from every finished variant of the study; `--collect` only redraws. `--jobs N` trains N
 variants at once, each in a process of its own: their compiles overlap on the host's cores, and
-on a GPU each process gets 1/N of the memory XLA would otherwise take (XLA_PYTHON_CLIENT_MEM_FRACTION).
+on a GPU each process may take 0.9/N of its memory (XLA_PYTHON_CLIENT_MEM_FRACTION, unless set).
 """
 
 from __future__ import annotations
