@@ -113,6 +113,10 @@ def markdown_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+class VariantStopped(Exception):
+    """A signal stopped the variant's run: it is not a result, and no variant.json is written."""
+
+
 def train_variant(config: TrainConfig, label: str, setting: dict, log_path: str | None = None) -> dict:
     """Trains one variant into config.output_dir and writes its variant.json (label, wall time,
     device, commit and `setting`: how the study was called); returns its table row. With `log_path`
@@ -122,12 +126,17 @@ def train_variant(config: TrainConfig, label: str, setting: dict, log_path: str 
     console = Console(file=log, width=100) if log else Console(stderr=True)
     started = time.perf_counter()
     try:
-        run.start(config, console=console)
+        result = run.start(config, console=console)
     finally:
         if log:
             log.close()
     wall_s = time.perf_counter() - started
     run_dir = config.output_dir
+    if result.stopped_by:
+        raise VariantStopped(
+            f"variant {label!r} stopped ({result.stopped_by}) before its last step; {run_dir} is kept "
+            "unfinished: move it away and train the variant again"
+        )
     shutil.rmtree(os.path.join(run_dir, "checkpoints"), ignore_errors=True)  # large, not a result
     record = dict(label=label, wall_s=round(wall_s, 1), device=device_name(), commit=commit(), **setting)
     with open(os.path.join(run_dir, VARIANT_FILE), "w") as f:
@@ -263,9 +272,15 @@ def main() -> None:
     started, failed = time.perf_counter(), []
     if jobs == 1:
         for label, config in configs.values():
-            print(json.dumps(train_variant(config, label, setting)), flush=True)
+            try:
+                print(json.dumps(train_variant(config, label, setting)), flush=True)
+            except VariantStopped as e:
+                failed.append(label)
+                print(f"error: {e}", file=sys.stderr)
+                break
     else:
         # Each process its own: shapes and functions differ, so the variants cannot share a program.
+        # Ctrl-C reaches the children too: each checkpoints and stops, and is reported below.
         spawn = multiprocessing.get_context("spawn")
         with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=spawn) as pool:
             futures = {}
@@ -273,13 +288,22 @@ def main() -> None:
                 log_path = os.path.join(study_dir, f"variant{i}.log")
                 future = pool.submit(_train_in_child, config, label, setting, log_path)
                 futures[future] = (label, log_path)
-            for future in concurrent.futures.as_completed(futures):
-                label, log_path = futures[future]
+            pending = set(futures)
+            while pending:
                 try:
-                    print(json.dumps(future.result()), flush=True)
-                except Exception as e:  # the others go on; this one's log says what happened
-                    failed.append(label)
-                    print(f"error: variant {label!r} failed ({type(e).__name__}: {e}); see {log_path}")
+                    done, pending = concurrent.futures.wait(pending, return_when="FIRST_COMPLETED")
+                except KeyboardInterrupt:
+                    continue  # wait for the children to stop
+                for future in done:
+                    label, log_path = futures[future]
+                    try:
+                        print(json.dumps(future.result()), flush=True)
+                    except Exception as e:  # the others go on; this one's log says what happened
+                        failed.append(label)
+                        print(
+                            f"error: variant {label!r}: {type(e).__name__}: {e}; see {log_path}",
+                            file=sys.stderr,
+                        )
     elapsed = time.perf_counter() - started
 
     rows = collect(study_dir, args.study, args.env)
