@@ -145,7 +145,7 @@ def train_variant(config: TrainConfig, label: str, setting: dict, log_path: str 
 
 
 def _train_in_child(config: TrainConfig, label: str, setting: dict, log_path: str) -> dict:
-    # Read when the child's backend starts, i.e. after this: each of N processes takes 1/N.
+    # Read when the child's backend starts, i.e. after this: N processes share the GPU's memory.
     os.environ.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{0.9 / setting['jobs']:.3f}")
     return train_variant(config, label, setting, log_path)
 
@@ -274,6 +274,11 @@ def main() -> None:
         for label, config in configs.values():
             try:
                 print(json.dumps(train_variant(config, label, setting)), flush=True)
+            except ConfigError as e:  # e.g. more than fits in memory: the same for every variant
+                fail(str(e))
+            except run.DivergedError as e:
+                failed.append(label)
+                print(f"error: variant {label!r}: {e}", file=sys.stderr)
             except VariantStopped as e:
                 failed.append(label)
                 print(f"error: {e}", file=sys.stderr)
@@ -310,8 +315,8 @@ def main() -> None:
     if not rows:
         sys.exit(1)
     ranking = sorted(rows, key=lambda r: -r["final_mean"])
-    trained = f"{len(indices)} variant(s) trained in {elapsed / 60:.1f} min ({jobs} at once)"
-    print(f"\n{args.env}, {args.study}: {describe(setting)}; {trained}")
+    trained = f"{len(indices) - len(failed)} of {len(indices)} variant(s) trained in {elapsed / 60:.1f} min"
+    print(f"\n{args.env}, {args.study}: {describe(setting)}; {trained} ({jobs} at once)")
     print(markdown_table(rows))
     print(f"best final mean: {ranking[0]['label']} ({np.round(ranking[0]['final_mean'], 1)})")
     print(f"written to {study_dir}")
