@@ -155,15 +155,21 @@ def main() -> None:
     with open(path, "w") as f:
         json.dump(result, f, indent=2)
 
-    print(f"\nant without hip contacts, {result['meta']['states']:,} states, {result['meta']['policy']}, "
-          f"{args.horizon} steps followed; on {result['meta']['device']}; written to {path}")
+    print(
+        f"\nant without hip contacts, {result['meta']['states']:,} states, {result['meta']['policy']}, "
+        f"{args.horizon} steps followed; on {result['meta']['device']}; written to {path}"
+    )
     print(f"states with a hip within its margin: {result['states_with_a_hip_near_the_floor']:.4f}")
-    print(f"{'against the full model':28} {'step 1 max':>11} {f'step {args.horizon} max':>11} "
-          f"{f'step {args.horizon} median':>14} {'identical':>9} {'reward max':>10}")
+    print(
+        f"{'against the full model':28} {'step 1 max':>11} {f'step {args.horizon} max':>11} "
+        f"{f'step {args.horizon} median':>14} {'identical':>9} {'reward max':>10}"
+    )
     for name, d in (("without hip contacts", filtered_diff), ("float32 floor (1 rounding)", floor_diff)):
-        print(f"{name:28} {d['max_obs_diff_first_step']:>11.3g} {d['max_obs_diff_last_step']:>11.3g} "
-              f"{d['median_obs_diff_last_step']:>14.3g} {d['states_identical_over_horizon']:>9.3f} "
-              f"{d['max_reward_diff']:>10.3g}")
+        print(
+            f"{name:28} {d['max_obs_diff_first_step']:>11.3g} {d['max_obs_diff_last_step']:>11.3g} "
+            f"{d['median_obs_diff_last_step']:>14.3g} {d['states_identical_over_horizon']:>9.3f} "
+            f"{d['max_reward_diff']:>10.3g}"
+        )
     print(f"{'model':10} {'contacts':>8} {'step at ' + str(args.batch) + ' envs':>18}")
     for name, n, t in zip(("full", "no hips"), contacts, times, strict=True):
         print(f"{name:10} {n:>8} {t * 1e3:>15.1f} ms")

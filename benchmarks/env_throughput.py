@@ -89,6 +89,7 @@ def measure(task: str, batch: int, steps: int = 100, repeats: int = 3, options: 
 def merge_rows(path: str, device: str, rows: list[dict]) -> list[dict]:
     """Writes `rows` into the card's JSON file, replacing earlier rows of the same task, batch and
     options, so that several invocations (one per variant, as on a time-limited machine) add up."""
+
     def key(row):
         return row["task"], row["batch"], json.dumps(row["options"], sort_keys=True)
 

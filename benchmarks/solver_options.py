@@ -64,6 +64,7 @@ def visited_states(env, envs_: int, steps: int, every: int, key):
             return state, state.pipeline_state
 
         _, trajectory = jax.lax.scan(body, state, jax.random.split(key, steps))
+
         def flatten(x):  # (times, envs, ...) -> (times * envs, ...); MJX keeps some zero-size arrays
             x = x[every - 1 :: every]
             return x.reshape(x.shape[0] * x.shape[1], *x.shape[2:])
