@@ -86,3 +86,15 @@ def test_a_study_split_over_calls_and_processes_equals_one_trained_alone(tmp_pat
     collected = _ablations("--collect", out=split)
     assert collected.returncode == 0, collected.stderr[-2000:]
     assert (study / "summary.md").read_text() == summary
+
+
+def test_variant_cost_times_each_network_variant(tmp_path):
+    script = os.path.join(ROOT, "benchmarks", "variant_cost.py")
+    flags = ["--env", "pendulum", "--studies", "optimizer", "--updates", "3", "--out", str(tmp_path)]
+    done = subprocess.run([sys.executable, script, *flags], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    (path,) = tmp_path.glob("variant_cost-pendulum-*.json")
+    result = json.loads(path.read_text())
+    assert [r["variant"] for r in result["rows"]] == ["Adam", "AMSGrad"]
+    assert result["rows"][0]["relative"] == 1.0 and all(r["us_per_update"] > 0 for r in result["rows"])
+    assert (result["meta"]["obs_size"], result["meta"]["action_size"]) == (3, 1)

@@ -1,0 +1,118 @@
+"""What one update costs in each variant of the report's network studies, next to the report's own
+wall times (its section 4.1: 18, 11 and 8 hours for hidden sizes 256, 128, 64; section 5.2: SELU
+about 50% slower than ReLU).
+
+    python benchmarks/variant_cost.py --env halfcheetah
+    python benchmarks/variant_cost.py --env ant --studies hidden_size activation --updates 2000
+
+For each variant of each study (those that change the networks or the optimiser), the pure update
+at the base setting's batch size and the task's observation and action sizes: updates/s of a
+`lax.scan` over `--updates` updates on random batches (median of 5 calls), and its time relative to
+the study's first variant. The update is what a 1M-step study spends most of its compute on at the
+report's schedule (one update per env step). Prints a table last and writes JSON to
+benchmarks/results/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+import jax
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from ablations import STUDIES, variant_config  # noqa: E402
+from throughput import commit, device_name  # noqa: E402
+from update_floor import median_time, random_batches  # noqa: E402
+
+import envs  # noqa: E402
+from sac_jax import presets  # noqa: E402
+from sac_jax.agent import make_agent  # noqa: E402
+
+NETWORK_STUDIES = ("hidden_size", "activation", "optimizer")
+
+
+def seconds_per_update(config, obs_size: int, action_size: int, updates: int) -> float:
+    agent = make_agent(config, obs_size, action_size)
+    key = jax.random.PRNGKey(0)
+    state = agent.init(key)
+    batches = random_batches(key, updates, config.batch_size, obs_size, action_size)
+
+    def many(state, batches, key):
+        return jax.lax.scan(
+            lambda s, xs: agent.update(s, *xs), state, (batches, jax.random.split(key, updates))
+        )
+
+    compiled = jax.jit(many).lower(state, batches, key).compile()
+    return median_time(compiled, state, batches, key) / updates
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--env", default="halfcheetah")
+    parser.add_argument("--base", default="report", choices=sorted(presets.SETTINGS))
+    parser.add_argument("--studies", nargs="+", default=list(NETWORK_STUDIES), choices=NETWORK_STUDIES)
+    parser.add_argument("--updates", type=int, default=1000)
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    args = parser.parse_args()
+    envs.check_name(args.env)
+    base = presets.named(args.base, args.env)
+    env = envs.make(args.env)
+    obs_size = env.observation_size + (1 if base.time_feature else 0)
+
+    rows = []
+    for study in args.studies:
+        first = None
+        for label, train_fields, sac_fields in STUDIES[study]:
+            config = variant_config(base, train_fields, sac_fields).sac
+            seconds = seconds_per_update(config, obs_size, env.action_size, args.updates)
+            first = first or seconds
+            rows.append(
+                dict(
+                    study=study,
+                    variant=label,
+                    us_per_update=round(seconds * 1e6, 1),
+                    updates_per_s=round(1 / seconds, 1),
+                    relative=round(seconds / first, 3),
+                )
+            )
+            print(json.dumps(rows[-1]), flush=True)
+
+    meta = dict(
+        env=args.env,
+        base=args.base,
+        obs_size=obs_size,
+        action_size=env.action_size,
+        batch_size=base.sac.batch_size,
+        updates=args.updates,
+        device=device_name(),
+        commit=commit(),
+        jax=jax.__version__,
+        matmul_precision=jax.config.jax_default_matmul_precision,
+    )
+    os.makedirs(args.out, exist_ok=True)
+    tag = meta["device"].replace(" ", "_")
+    path = os.path.join(args.out, f"variant_cost-{args.env}-{tag}.json")
+    with open(path, "w") as f:
+        json.dump(dict(meta=meta, rows=rows), f, indent=2)
+    print(
+        f"\n{args.env} (obs {obs_size}, actions {env.action_size}), base {args.base}, "
+        f"batch {base.sac.batch_size}, on {meta['device']} (commit {meta['commit']}); written to {path}"
+    )
+    print("| study | variant | us per update | updates/s | relative to the first |")
+    print("|---|---|---:|---:|---:|")
+    for r in rows:
+        print(
+            f"| {r['study']} | {r['variant']} | {r['us_per_update']:,.1f} | {r['updates_per_s']:,.0f} | "
+            f"{r['relative']:.2f} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
