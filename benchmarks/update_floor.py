@@ -107,7 +107,8 @@ def random_batches(key, updates: int, batch_size: int, obs_size: int, action_siz
     )
 
 
-def measure_update(config: SACConfig, obs_size: int, action_size: int, updates: int) -> dict:
+def scanned_updates(config: SACConfig, obs_size: int, action_size: int, updates: int):
+    """The compiled `lax.scan` of `updates` pure updates on random batches, and its arguments."""
     agent = make_agent(config, obs_size, action_size)
     key = jax.random.PRNGKey(0)
     state = agent.init(key)
@@ -118,7 +119,11 @@ def measure_update(config: SACConfig, obs_size: int, action_size: int, updates: 
             lambda s, xs: agent.update(s, *xs), state, (batches, jax.random.split(key, updates))
         )
 
-    compiled = jax.jit(many).lower(state, batches, key).compile()
+    return jax.jit(many).lower(state, batches, key).compile(), (agent, state, batches, key)
+
+
+def measure_update(config: SACConfig, obs_size: int, action_size: int, updates: int) -> dict:
+    compiled, (agent, state, batches, key) = scanned_updates(config, obs_size, action_size, updates)
     body = while_body_ops(compiled.as_text())
     single = jax.jit(agent.update).lower(state, jax.tree.map(lambda x: x[0], batches), key).compile()
     cost = single.cost_analysis()

@@ -27,28 +27,17 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from ablations import STUDIES, variant_config  # noqa: E402
 from throughput import commit, device_name  # noqa: E402
-from update_floor import median_time, random_batches  # noqa: E402
+from update_floor import median_time, scanned_updates  # noqa: E402
 
 import envs  # noqa: E402
 from sac_jax import presets  # noqa: E402
-from sac_jax.agent import make_agent  # noqa: E402
 
 NETWORK_STUDIES = ("hidden_size", "activation", "optimizer")
 
 
 def seconds_per_update(config, obs_size: int, action_size: int, updates: int) -> float:
-    agent = make_agent(config, obs_size, action_size)
-    key = jax.random.PRNGKey(0)
-    state = agent.init(key)
-    batches = random_batches(key, updates, config.batch_size, obs_size, action_size)
-
-    def many(state, batches, key):
-        return jax.lax.scan(
-            lambda s, xs: agent.update(s, *xs), state, (batches, jax.random.split(key, updates))
-        )
-
-    compiled = jax.jit(many).lower(state, batches, key).compile()
-    return median_time(compiled, state, batches, key) / updates
+    compiled, (_, *args) = scanned_updates(config, obs_size, action_size, updates)
+    return median_time(compiled, *args) / updates
 
 
 def main() -> None:
