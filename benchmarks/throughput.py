@@ -60,6 +60,15 @@ def commit() -> str:
         return "unknown"
 
 
+def write_rows(out_dir: str, prefix: str, meta: dict, rows: list[dict], suffix: str = "") -> str:
+    """Writes {meta, rows} to <out_dir>/<prefix>-<card>[suffix].json and returns the path."""
+    os.makedirs(out_dir, exist_ok=True)
+    path = os.path.join(out_dir, f"{prefix}-{meta['device'].replace(' ', '_')}{suffix}.json")
+    with open(path, "w") as f:
+        json.dump(dict(meta=meta, rows=rows), f, indent=2)
+    return path
+
+
 def ours_config(env: str, setting: dict, num_seeds: int = 1) -> TrainConfig:
     return TrainConfig(
         env=env,
@@ -210,11 +219,7 @@ def main() -> None:
         setting={k: v for k, v in setting.items()},
         quick=args.quick,
     )
-    os.makedirs(args.out, exist_ok=True)
-    tag = device_name().replace(" ", "_")
-    path = os.path.join(args.out, f"throughput-{tag}{'-quick' if args.quick else ''}.json")
-    with open(path, "w") as f:
-        json.dump(dict(meta=meta, rows=rows), f, indent=2)
+    path = write_rows(args.out, "throughput", meta, rows, "-quick" if args.quick else "")
 
     print(f"\nthroughput on {meta['device']} (commit {meta['commit']}, jax {meta['jax']}); written to {path}")
     print(

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import re
 import sys
@@ -31,7 +30,7 @@ import jax.numpy as jnp
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from throughput import commit, device_name  # noqa: E402
+from throughput import commit, device_name, write_rows  # noqa: E402
 
 from sac_jax.agent import make_agent  # noqa: E402
 from sac_jax.config import SACConfig  # noqa: E402
@@ -199,11 +198,7 @@ def main() -> None:
         small_kernel_chain=chain_kernels,
         quick=args.quick,
     )
-    os.makedirs(args.out, exist_ok=True)
-    tag = meta["device"].replace(" ", "_")
-    path = os.path.join(args.out, f"update_floor-{tag}{'-quick' if args.quick else ''}.json")
-    with open(path, "w") as f:
-        json.dump(dict(meta=meta, rows=rows), f, indent=2)
+    path = write_rows(args.out, "update_floor", meta, rows, "-quick" if args.quick else "")
 
     print(
         f"\nupdate floor on {meta['device']} (commit {meta['commit']}, jax {meta['jax']}, precision "

@@ -26,7 +26,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from ablations import STUDIES, variant_config  # noqa: E402
-from throughput import commit, device_name  # noqa: E402
+from throughput import commit, device_name, write_rows  # noqa: E402
 from update_floor import median_time, scanned_updates  # noqa: E402
 
 import envs  # noqa: E402
@@ -85,11 +85,7 @@ def main() -> None:
         jax=jax.__version__,
         matmul_precision=jax.config.jax_default_matmul_precision,
     )
-    os.makedirs(args.out, exist_ok=True)
-    tag = meta["device"].replace(" ", "_")
-    path = os.path.join(args.out, f"variant_cost-{args.env}-{tag}.json")
-    with open(path, "w") as f:
-        json.dump(dict(meta=meta, rows=rows), f, indent=2)
+    path = write_rows(args.out, f"variant_cost-{args.env}", meta, rows)
     print(
         f"\n{args.env} (obs {obs_size}, actions {env.action_size}), base {args.base}, "
         f"batch {base.sac.batch_size}, on {meta['device']} (commit {meta['commit']}); written to {path}"
