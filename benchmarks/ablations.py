@@ -15,8 +15,10 @@ Studies and their variants (the report's, plus the buffer sampling it points to)
 Every variant starts from `--base` (default `report`: the report's own algorithm and schedule, one
 env and one update per step; `classic` is today's twin-Q SAC at the same schedule) with the study's
 field changed; flags after `--` override further fields as in train.py. The seeds of a variant
-train together in one compiled program (vmap); variants cannot share one, since each changes the
-networks' shapes or functions, so they run one after another (or N at once, `--jobs`). Writes,
+train together in one compiled program (vmap). The buffer study's variants share one program too
+(train.py's --buffer-sizes: every agent's arrays take the largest capacity, each ring wraps at its
+own), unless `--separate`; the other studies change the networks' shapes or functions, so their
+variants run one after another (or N at once, `--jobs`). Writes,
 under benchmarks/results/ablations/<env>-<study>/: one run directory per variant (config.json,
 progress.csv with a row per evaluation and seed, variant.json with its label, wall time, device,
 commit and the call's setting), the figure in the report's form (<env>-<study>.png/.svg:
@@ -36,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import csv
 import dataclasses
 import json
 import multiprocessing
@@ -53,11 +56,13 @@ from throughput import commit, device_name  # noqa: E402
 
 import envs  # noqa: E402
 from sac_jax import compile_cache, presets, run  # noqa: E402
-from sac_jax.config import TrainConfig  # noqa: E402
+from sac_jax.config import TrainConfig, to_dict  # noqa: E402
 from sac_jax.plotting import plot_curves, read_curve  # noqa: E402
 from sac_jax.validation import ConfigError, validate  # noqa: E402
 
 VARIANT_FILE = "variant.json"  # written last in a variant's directory: the variant finished
+# Studies whose variants differ only in a field that one program can vary per agent.
+SHARED_PROGRAM = {"buffer_size": "buffer_sizes"}
 
 # study -> [(label, {field: value} on TrainConfig, {field: value} on SACConfig)]
 STUDIES: dict[str, list[tuple[str, dict, dict]]] = {
@@ -117,10 +122,9 @@ class VariantStopped(Exception):
     """A signal stopped the variant's run: it is not a result, and no variant.json is written."""
 
 
-def train_variant(config: TrainConfig, label: str, setting: dict, log_path: str | None = None) -> dict:
-    """Trains one variant into config.output_dir and writes its variant.json (label, wall time,
-    device, commit and `setting`: how the study was called); returns its table row. With `log_path`
-    the run's console goes to that file (a variant trained in a process of its own)."""
+def _train(config: TrainConfig, label: str, log_path: str | None) -> float:
+    """Trains config into config.output_dir, drops its checkpoints (large, not a result) and
+    returns the wall time; raises VariantStopped if a signal stopped it."""
     compile_cache.enable()
     log = open(log_path, "w") if log_path else None
     console = Console(file=log, width=100) if log else Console(stderr=True)
@@ -131,17 +135,62 @@ def train_variant(config: TrainConfig, label: str, setting: dict, log_path: str 
         if log:
             log.close()
     wall_s = time.perf_counter() - started
-    run_dir = config.output_dir
     if result.stopped_by:
         raise VariantStopped(
-            f"variant {label!r} stopped ({result.stopped_by}) before its last step; {run_dir} is kept "
-            "unfinished: move it away and train the variant again"
+            f"variant {label!r} stopped ({result.stopped_by}) before its last step; {config.output_dir} is "
+            "kept unfinished: move it away and train the variant again"
         )
-    shutil.rmtree(os.path.join(run_dir, "checkpoints"), ignore_errors=True)  # large, not a result
+    shutil.rmtree(os.path.join(config.output_dir, "checkpoints"), ignore_errors=True)
+    return wall_s
+
+
+def _finish(run_dir: str, label: str, wall_s: float, setting: dict) -> dict:
+    """Writes the variant's variant.json (label, wall time, device, commit and `setting`: how the
+    study was called) and returns its table row."""
     record = dict(label=label, wall_s=round(wall_s, 1), device=device_name(), commit=commit(), **setting)
     with open(os.path.join(run_dir, VARIANT_FILE), "w") as f:
         json.dump(record, f, indent=2)
     return summarise(label, run_dir, wall_s)
+
+
+def train_variant(config: TrainConfig, label: str, setting: dict, log_path: str | None = None) -> dict:
+    """Trains one variant into config.output_dir and writes its variant.json; returns its table
+    row. With `log_path` the run's console goes to that file (a variant trained in a process of
+    its own)."""
+    return _finish(config.output_dir, label, _train(config, label, log_path), setting)
+
+
+def shared_config(study: str, configs: list[TrainConfig], run_dir: str) -> TrainConfig:
+    """One run of the variants `configs` of `study` (a SHARED_PROGRAM one), into `run_dir`."""
+    field = SHARED_PROGRAM[study]
+    assert field == "buffer_sizes"  # the one such study so far
+    sizes = tuple(c.buffer_size for c in configs)
+    return dataclasses.replace(configs[0], buffer_size=max(sizes), buffer_sizes=sizes, output_dir=run_dir)
+
+
+def train_together(shared: TrainConfig, variants: list[tuple[str, TrainConfig]], setting: dict) -> list[dict]:
+    """Trains the variants in their one program `shared`, then splits its run into a directory per
+    variant as a run of its own writes it (config.json, progress.csv without the buffer_size
+    column, system.csv) and removes the shared run's directory."""
+    labels = [label for label, _ in variants]
+    wall_s = _train(shared, " + ".join(labels), None)
+    with open(os.path.join(shared.output_dir, "progress.csv"), newline="") as f:
+        rows = list(csv.DictReader(f))
+    results = []
+    for label, config in variants:
+        run_dir = config.output_dir
+        os.makedirs(run_dir)
+        with open(os.path.join(run_dir, "config.json"), "w") as f:
+            json.dump(to_dict(config), f, indent=2)
+        fields = [name for name in rows[0] if name != "buffer_size"]
+        with open(os.path.join(run_dir, "progress.csv"), "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(r for r in rows if r["buffer_size"] == str(config.buffer_size))
+        shutil.copy(os.path.join(shared.output_dir, "system.csv"), run_dir)
+        results.append(_finish(run_dir, label, wall_s, dict(setting, shared_program=labels)))
+    shutil.rmtree(shared.output_dir)
+    return results
 
 
 def _train_in_child(config: TrainConfig, label: str, setting: dict, log_path: str) -> dict:
@@ -186,6 +235,11 @@ def collect(study_dir: str, study: str, env: str) -> list[dict]:
     for r in records:
         if r["jobs"] > 1:
             notes.append(f"{r['label']}: trained beside other variants ({r['jobs']} processes at once).")
+        if r.get("shared_program"):
+            notes.append(
+                f"{r['label']}: trained in one program with {', '.join(r['shared_program'])}; "
+                "its wall time is the program's."
+            )
     if missing:
         notes.append(f"Not run yet: {', '.join(missing)}.")
     with open(os.path.join(study_dir, "summary.md"), "w") as f:
@@ -213,6 +267,11 @@ def main() -> None:
         "--variants", type=int, nargs="+", default=None, help="indices to train (default: all)"
     )
     parser.add_argument("--jobs", type=int, default=1, help="variants trained at once, one process each")
+    parser.add_argument(
+        "--separate",
+        action="store_true",
+        help="train the buffer study's variants one program each rather than in one shared program",
+    )
     parser.add_argument("--collect", action="store_true", help="only redraw the figure and table")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "ablations"))
     args, extra = parser.parse_known_args()
@@ -260,17 +319,35 @@ def main() -> None:
         label, train_fields, sac_fields = variants[i]
         run_dir = os.path.join(study_dir, f"variant{i}")
         configs[i] = (label, variant_config(base, train_fields, sac_fields, output_dir=run_dir, **common))
+    together = args.study in SHARED_PROGRAM and len(indices) > 1 and not args.separate
+    shared = None
+    if together:
+        shared_dir = os.path.join(study_dir, "variants-" + "-".join(map(str, indices)))
+        shared = shared_config(args.study, [c for _, c in configs.values()], shared_dir)
     try:
         for _, config in configs.values():
             validate(config)
+        if shared:
+            validate(shared)
     except ConfigError as e:
         fail(str(e))
     os.makedirs(study_dir, exist_ok=True)
 
-    jobs = min(args.jobs, len(indices))
+    jobs = 1 if together else min(args.jobs, len(indices))
     setting = dict(base=args.base, overrides=extra, seeds=args.seeds, steps=args.steps, jobs=jobs)
     started, failed = time.perf_counter(), []
-    if jobs == 1:
+    if together:
+        if args.jobs > 1:
+            print("--jobs: the buffer study's variants share one program; training them in it", flush=True)
+        try:
+            for row in train_together(shared, list(configs.values()), setting):
+                print(json.dumps(row), flush=True)
+        except ConfigError as e:
+            fail(str(e))
+        except (run.DivergedError, VariantStopped) as e:
+            failed.extend(label for label, _ in configs.values())
+            print(f"error: {e}", file=sys.stderr)
+    elif jobs == 1:
         for label, config in configs.values():
             try:
                 print(json.dumps(train_variant(config, label, setting)), flush=True)

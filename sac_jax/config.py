@@ -70,7 +70,8 @@ class TrainConfig:
     seed: int = 0
     """Seed of the first agent; agent k uses seed + k."""
     num_seeds: int = 1
-    """Independent agents trained together in one compiled program (vmap)."""
+    """Independent agents trained together in one compiled program (vmap); with `buffer_sizes`,
+    the seeds of each variant."""
     total_steps: int = 1_000_000
     """Environment steps per agent, summed over its parallel environments."""
     num_envs: int = 1
@@ -83,6 +84,11 @@ class TrainConfig:
     """Transitions collected before the first update (the warm-up)."""
     buffer_size: int = 1_000_000
     """Replay capacity in transitions; the oldest are overwritten once full."""
+    buffer_sizes: tuple[int, ...] = ()
+    """Replay capacities of variants trained in one program (the report's buffer study): with V
+    sizes the run trains V x num_seeds agents, agent v * num_seeds + s keeping only the newest
+    buffer_sizes[v] transitions and seeded with seed + s, as a run of its own with that
+    buffer_size would be. Every agent's arrays take buffer_size rows, which must be the largest."""
     replay_sampling: str = "uniform"
     """How updates sample the replay: 'uniform', 'ere' (emphasise recent experience, see
     sac_jax/sampling.py) or 'per' (proportional prioritised replay, see sac_jax/priority.py)."""
@@ -134,6 +140,24 @@ class TrainConfig:
     sac: SACConfig = dataclasses.field(default_factory=SACConfig)
     """Algorithm settings."""
 
+    @property
+    def num_variants(self) -> int:
+        """Variants trained side by side (several only with `buffer_sizes`)."""
+        return max(1, len(self.buffer_sizes))
+
+    @property
+    def num_agents(self) -> int:
+        """Agents in the program: num_seeds of each variant, variant-major."""
+        return self.num_variants * self.num_seeds
+
+    def agent_seeds(self) -> list[int]:
+        """The seed of each agent, in the order of the program's leading axis."""
+        return [self.seed + s for _ in range(self.num_variants) for s in range(self.num_seeds)]
+
+    def agent_buffer_sizes(self) -> list[int] | None:
+        """Each agent's replay capacity when `buffer_sizes` makes variants of one program, else None."""
+        return [b for b in self.buffer_sizes for _ in range(self.num_seeds)] or None
+
 
 def to_dict(config: TrainConfig) -> dict:
     return dataclasses.asdict(config)
@@ -143,4 +167,7 @@ def from_dict(data: dict) -> TrainConfig:
     sac = dict(data.get("sac", {}))
     if "hidden_sizes" in sac:
         sac["hidden_sizes"] = tuple(sac["hidden_sizes"])
-    return TrainConfig(**{**data, "sac": SACConfig(**sac)})
+    train = {**data, "sac": SACConfig(**sac)}
+    if "buffer_sizes" in train:
+        train["buffer_sizes"] = tuple(train["buffer_sizes"])
+    return TrainConfig(**train)

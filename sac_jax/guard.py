@@ -47,15 +47,19 @@ class DivergenceError(RuntimeError):
     """Training produced non-finite values; the message names the quantity, seed and env step."""
 
 
-def check(metrics: dict[str, np.ndarray], seeds: list[int]) -> None:
+def check(metrics: dict[str, np.ndarray], seeds: list[int], buffer_sizes: list[int] | None = None) -> None:
     """Raises DivergenceError for the earliest non-finite quantity in a chunk's host-side metrics
-    (at equal steps, the first in GUARDED_METRICS order, then the parameters)."""
+    (at equal steps, the first in GUARDED_METRICS order, then the parameters). `seeds` (and, for
+    variants of several replay capacities in one program, `buffer_sizes`) name each agent."""
+    agents = [f"seed {s}" for s in seeds]
+    if buffer_sizes:
+        agents = [f"buffer {b:,}, {a}" for b, a in zip(buffer_sizes, agents, strict=True)]
     worst = None
     for name in (*GUARDED_METRICS, "parameters"):
         steps = np.asarray(metrics.get(PREFIX + name, -1)).reshape(-1)
-        for seed, step in zip(seeds, np.broadcast_to(steps, (len(seeds),)), strict=True):
+        for agent, step in zip(agents, np.broadcast_to(steps, (len(agents),)), strict=True):
             if step >= 0 and (worst is None or step < worst[0]):
-                worst = (int(step), name, seed)
+                worst = (int(step), name, agent)
     if worst is not None:
-        step, name, seed = worst
-        raise DivergenceError(f"non-finite {name} at env step {step:,} (seed {seed})")
+        step, name, agent = worst
+        raise DivergenceError(f"non-finite {name} at env step {step:,} ({agent})")

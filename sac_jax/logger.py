@@ -1,5 +1,6 @@
 """Writes a run's progress: progress.csv (one row per evaluation and seed), system.csv (memory per
-chunk) and TensorBoard events.
+chunk) and TensorBoard events. A run of several replay capacities in one program
+(config.buffer_sizes) writes one row per evaluation and agent, with a `buffer_size` column.
 
 A resumed run keeps exactly the rows its checkpoint counted and drops any written after it; its
 TensorBoard writer starts with a purge step, so TensorBoard discards the old events from that step on.
@@ -69,14 +70,23 @@ class _Csv:
 
 
 class RunLogger:
-    """`resume=(progress_rows, system_rows, env_steps)` continues the files of a resumed run."""
+    """`seeds`: each agent's seed; `buffer_sizes`: each agent's replay capacity when the run trains
+    several in one program. `resume=(progress_rows, system_rows, env_steps)` continues the files of
+    a resumed run."""
 
-    def __init__(self, run_dir: str, seeds: list[int], resume: tuple[int, int, int] | None = None):
+    def __init__(
+        self,
+        run_dir: str,
+        seeds: list[int],
+        resume: tuple[int, int, int] | None = None,
+        buffer_sizes: list[int] | None = None,
+    ):
         from tensorboardX import SummaryWriter
 
-        self.seeds = seeds
+        self.seeds, self.buffer_sizes = seeds, buffer_sizes
         progress_rows, system_rows, purge_step = resume if resume else (None, None, None)
-        self._progress = _Csv(os.path.join(run_dir, "progress.csv"), FIELDS, progress_rows)
+        fields = FIELDS if buffer_sizes is None else (*FIELDS[:3], "buffer_size", *FIELDS[3:])
+        self._progress = _Csv(os.path.join(run_dir, "progress.csv"), fields, progress_rows)
         self._system = _Csv(os.path.join(run_dir, "system.csv"), SYSTEM_FIELDS, system_rows)
         # Events at steps >= purge_step in earlier files are discarded by TensorBoard. The suffix keeps
         # a resumed run started within the same second from reusing the earlier file's name.
@@ -118,6 +128,7 @@ class RunLogger:
                 "env_steps": env_steps,
                 "wall_time": round(wall_time, 3),
                 "seed": seed,
+                **({"buffer_size": self.buffer_sizes[i]} if self.buffer_sizes else {}),
                 "eval_return_mean": float(np.mean(returns[i])),
                 "eval_return_min": float(np.min(returns[i])),
                 "eval_return_max": float(np.max(returns[i])),
@@ -127,9 +138,10 @@ class RunLogger:
             for name in ("critic_loss", "actor_loss", "alpha", "entropy", "q_mean"):
                 row[name] = float(metrics[name][i]) if name in metrics else ""
             self._progress.write(row)
+            tag = f"seed_{seed}" if not self.buffer_sizes else f"buffer_{self.buffer_sizes[i]}/seed_{seed}"
             for name, value in row.items():
-                if name not in ("env_steps", "seed") and value != "":
-                    self._tb.add_scalar(f"seed_{seed}/{name}", value, env_steps)
+                if name not in ("env_steps", "seed", "buffer_size") and value != "":
+                    self._tb.add_scalar(f"{tag}/{name}", value, env_steps)
         self.flush()
 
     def close(self) -> None:

@@ -3,7 +3,8 @@
 `make_trainer(config, env)` returns jitted, seed-vmapped functions; Python calls them between
 chunks only (for logging, evaluation and checkpoints). One chunk is a `lax.scan` over batched
 environment steps, each followed by `updates_per_step` gradient updates, with no host sync inside.
-Every array of the carry has a leading axis of size `num_seeds`.
+Every array of the carry has a leading axis of size `config.num_agents`: num_seeds agents, or
+num_seeds of each replay capacity in `config.buffer_sizes` (variants of one program, see replay.py).
 
 On several devices (`devices`, config.devices) the same functions run either data-parallel
 (device_mode 'data': shard_map over a mesh axis, each device stepping num_envs/N envs into its own
@@ -67,7 +68,7 @@ class EvalSlots(NamedTuple):
 class ChunkControl(NamedTuple):
     """What a chunk does besides training when config.fused_eval is set (see Trainer.train_chunk)."""
 
-    eval_key: jax.Array  # (num_seeds, 2): the keys of the evaluation that begins with this chunk
+    eval_key: jax.Array  # (num_agents, 2): the keys of the evaluation that begins with this chunk
     eval_slot: jax.Array  # () int32: the slot that evaluation takes; -1 when none begins
     train: jax.Array  # () bool: False steps the evaluations only (finishing them at the end of a run)
     # () int32: env steps per agent before the chunk. A fused run has no prefill (its chunks collect
@@ -76,8 +77,8 @@ class ChunkControl(NamedTuple):
 
 
 class EvalResult(NamedTuple):
-    episode_return: jax.Array  # (num_seeds, eval_episodes)
-    episode_length: jax.Array  # (num_seeds, eval_episodes)
+    episode_return: jax.Array  # (num_agents, eval_episodes)
+    episode_length: jax.Array  # (num_agents, eval_episodes)
 
 
 class Schedule(NamedTuple):
@@ -110,12 +111,12 @@ def wrap_for_training(env: Env, config: TrainConfig) -> Env:
 class Trainer(NamedTuple):
     agent: Agent
     schedule: Schedule
-    init: Callable[[jax.Array], Carry]  # (num_seeds, 2) keys -> carry
+    init: Callable[[jax.Array], Carry]  # (num_agents, 2) keys -> carry
     prefill: Callable[[Carry], Carry]
     # Metrics averaged over the chunk, plus guard.FIRST_NONFINITE_* entries (see sac_jax.guard).
     # With config.fused_eval it takes a ChunkControl too; carry.evals then holds the evaluations.
     train_chunk: Callable[..., tuple[Carry, dict]]
-    evaluate: Callable[[Carry, jax.Array], EvalResult]  # (num_seeds, 2) keys
+    evaluate: Callable[[Carry, jax.Array], EvalResult]  # (num_agents, 2) keys
     obs_size: int
     action_size: int
     # The devices' mesh, None on one device; data_shards: the replay shards of a data-parallel
@@ -190,7 +191,7 @@ def make_trainer(
         """This device's block of a global (n, ...) array; `x` itself on one device."""
         return jax.lax.dynamic_slice_in_dim(x, shard_index() * local_envs, local_envs) if axis else x
 
-    def init_one(key: jax.Array) -> Carry:
+    def init_one(key: jax.Array, ring_length: jax.Array | None) -> Carry:
         key, key_agent, key_env = jax.random.split(key, 3)
         # Device d resets envs [d n/N, (d+1) n/N) of the single-device run, with the same keys.
         env_state = jax.vmap(train_env.reset)(own_rows(jax.random.split(key_env, n)))
@@ -206,7 +207,7 @@ def make_trainer(
         return Carry(
             sac=sac_state,
             env_state=env_state,
-            buffer=replay.init(local_buffer, example),
+            buffer=replay.init(local_buffer, example, ring_length),
             key=key,
             env_steps=jnp.zeros((), jnp.int32),
             priorities=priority.init(config.buffer_size) if prioritized else None,
@@ -424,7 +425,15 @@ def make_trainer(
     common = dict(
         agent=agent, schedule=schedule, obs_size=obs_size, action_size=action_size, eval_slots=slots
     )
-    init, prefill = jax.vmap(init_one), jax.vmap(prefill_one)
+    # Each agent's ring length when variants of several replay capacities share the program.
+    ring_lengths = None
+    if config.buffer_sizes:
+        ring_lengths = np.repeat(np.asarray(config.buffer_sizes, np.int32), config.num_seeds)
+
+    def init(keys: jax.Array) -> Carry:
+        return jax.vmap(init_one)(keys, ring_lengths)
+
+    prefill = jax.vmap(prefill_one)
     evaluate = jax.vmap(evaluate_one)
     if fused:  # the control's slot and train flag are the same for every seed
         train_chunk = jax.vmap(fused_chunk_one, in_axes=(0, ChunkControl(0, None, None, None)))
@@ -532,6 +541,11 @@ def reshard_replay(buffer: ReplayState, old_shards: int, new_shards: int) -> Rep
         np.asarray(new_pos, positions.dtype),
         np.asarray(new_size, sizes.dtype),
     )
+
+
+def agent_keys(config: TrainConfig) -> jax.Array:
+    """(num_agents, 2) keys: each variant's agents seeded as `seed_keys(config.seed, num_seeds)`."""
+    return jnp.tile(seed_keys(config.seed, config.num_seeds), (config.num_variants, 1))
 
 
 def seed_keys(seed: int, num_seeds: int) -> jax.Array:

@@ -8,19 +8,25 @@ from collections import defaultdict
 import numpy as np
 
 
-def read_curve(progress_csv: str) -> tuple[np.ndarray, np.ndarray]:
-    """Returns env steps (T,) and per-seed mean eval returns (seeds, T) from a progress.csv."""
-    by_seed: dict[str, dict[int, float]] = defaultdict(dict)
+def read_curve(progress_csv: str, buffer_size: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Returns env steps (T,) and per-agent mean eval returns (agents, T) from a progress.csv, the
+    agents in the order of its rows; `buffer_size` keeps only that variant's agents (a run of
+    several replay capacities in one program, whose rows name theirs)."""
+    by_seed: dict[tuple[str, str], dict[int, float]] = defaultdict(dict)
     with open(progress_csv, newline="") as f:
         for row in csv.DictReader(f):
-            by_seed[row["seed"]][int(row["env_steps"])] = float(row["eval_return_mean"])
+            variant = row.get("buffer_size", "")
+            if buffer_size is not None and variant != str(buffer_size):
+                continue
+            by_seed[variant, row["seed"]][int(row["env_steps"])] = float(row["eval_return_mean"])
     steps = sorted(set.intersection(*(set(v) for v in by_seed.values()))) if by_seed else []
     returns = np.array([[curve[s] for s in steps] for curve in by_seed.values()])
     return np.asarray(steps), returns.reshape(len(by_seed), len(steps))
 
 
-def plot_curves(runs: list[tuple[str, str]], out_paths: str | list[str], title: str = "") -> list[dict]:
-    """Draws one mean curve with a min-max band per (label, progress.csv) pair, to each of
+def plot_curves(runs: list[tuple], out_paths: str | list[str], title: str = "") -> list[dict]:
+    """Draws one mean curve with a min-max band per (label, progress.csv) pair, or (label,
+    progress.csv, buffer_size) for one variant of a run of several replay capacities, to each of
     `out_paths` (the format follows the extension: .png, .svg, .pdf). Returns the plotted series:
     label, env steps, mean, min and max over seeds."""
     import matplotlib
@@ -31,8 +37,8 @@ def plot_curves(runs: list[tuple[str, str]], out_paths: str | list[str], title: 
     plt.rcParams["svg.fonttype"] = "none"  # text stays text in SVG files
     series = []
     fig, ax = plt.subplots(figsize=(6, 4))
-    for label, path in runs:
-        steps, returns = read_curve(path)
+    for label, path, *variant in runs:
+        steps, returns = read_curve(path, *variant)
         if returns.size == 0:
             continue
         mean, low, high = returns.mean(axis=0), returns.min(axis=0), returns.max(axis=0)

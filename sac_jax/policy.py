@@ -19,7 +19,7 @@ from envs import wrappers
 from sac_jax.agent import SACState, make_agent
 from sac_jax.checkpoint import CheckpointError, CheckpointStore
 from sac_jax.config import TrainConfig
-from sac_jax.loop import seed_keys, wrap_for_training
+from sac_jax.loop import agent_keys, wrap_for_training
 
 
 class Policy(NamedTuple):
@@ -35,15 +35,18 @@ class Policy(NamedTuple):
 
 def load_policy(run_dir: str, seed_index: int = 0, checkpoint: int | None = None) -> Policy:
     """The policy of seed `seed_index` at checkpoint `checkpoint` (env steps; default the latest).
+    A run of several replay capacities (config.buffer_sizes) counts its agents variant-major:
+    index v * num_seeds + s.
 
     Reads only the agent state, never the replay buffer."""
     from sac_jax.run import load_config  # run imports the training loop; only its reader is needed
 
     config = load_config(run_dir)
-    if not 0 <= seed_index < config.num_seeds:
-        raise CheckpointError(
-            f"--seed-index {seed_index} is out of range: the run trained {config.num_seeds} seed(s)"
-        )
+    if not 0 <= seed_index < config.num_agents:
+        trained = f"{config.num_seeds} seed(s)"
+        if config.buffer_sizes:
+            trained = f"{config.num_agents} agents ({config.num_variants} variants x {trained})"
+        raise CheckpointError(f"--seed-index {seed_index} is out of range: the run trained {trained}")
     env = envs.make(config.env)
     obs_size = wrap_for_training(env, config).observation_size
     agent = make_agent(config.sac, obs_size, env.action_size)
@@ -58,7 +61,7 @@ def load_policy(run_dir: str, seed_index: int = 0, checkpoint: int | None = None
                 f"--checkpoint {step} is not in {os.path.join(run_dir, 'checkpoints')}; "
                 f"available: {', '.join(map(str, steps))}"
             )
-        like = jax.eval_shape(jax.vmap(agent.init), seed_keys(config.seed, config.num_seeds))
+        like = jax.eval_shape(jax.vmap(agent.init), agent_keys(config))
         states, record = store.restore_agent(step, like)
     finally:
         store.close()
@@ -76,5 +79,5 @@ def load_policy(run_dir: str, seed_index: int = 0, checkpoint: int | None = None
         state=state,
         config=config,
         env_steps=int(record["env_steps"]),
-        seed=config.seed + seed_index,
+        seed=config.agent_seeds()[seed_index],
     )

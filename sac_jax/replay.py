@@ -3,6 +3,10 @@
 Insertion writes the new rows at a wrapping index (O(rows inserted), never a copy of the whole buffer
 when the buffer is donated through `jit`), and sampling draws uniformly from the filled part only
 (prioritised sampling keeps its priorities beside the buffer, in sac_jax/priority.py).
+
+A buffer may hold fewer rows than its arrays have (`limit`): agents of different replay capacities
+then share one program (their arrays stacked at the largest capacity), each ring wrapping at its
+own limit. Insertion and sampling then touch exactly the rows that a buffer of `limit` rows would.
 """
 
 from __future__ import annotations
@@ -24,7 +28,10 @@ class Transition(NamedTuple):
 class ReplayState(NamedTuple):
     data: Transition  # each leaf (capacity, ...)
     insert_pos: jax.Array  # () int32: next row to write
-    size: jax.Array  # () int32: rows filled so far, at most capacity
+    size: jax.Array  # () int32: rows filled so far, at most the ring's length
+    # () int32: the ring's length when it is shorter than the arrays (see the module's docstring);
+    # None for a ring as long as its arrays, which adds no array, so checkpoints keep their layout.
+    limit: jax.Array | None = None
 
 
 def transition_spec(obs_size: int, action_size: int) -> Transition:
@@ -38,13 +45,21 @@ def transition_spec(obs_size: int, action_size: int) -> Transition:
     )
 
 
-def init(capacity: int, example: Transition) -> ReplayState:
+def init(capacity: int, example: Transition, limit: jax.Array | int | None = None) -> ReplayState:
+    """An empty buffer of `capacity` rows, of which only the first `limit` are used (all when None)."""
     data = jax.tree.map(lambda x: jnp.zeros((capacity, *x.shape), x.dtype), example)
-    return ReplayState(data, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32))
+    limit = None if limit is None else jnp.asarray(limit, jnp.int32)
+    return ReplayState(data, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), limit)
 
 
 def capacity(state: ReplayState) -> int:
+    """Rows of the buffer's arrays."""
     return jax.tree.leaves(state.data)[0].shape[0]
+
+
+def ring_length(state: ReplayState) -> jax.Array | int:
+    """Rows the ring wraps at: its limit if it has one, else every row of its arrays."""
+    return capacity(state) if state.limit is None else state.limit
 
 
 def nbytes(capacity: int, example: Transition) -> int:
@@ -55,21 +70,23 @@ def nbytes(capacity: int, example: Transition) -> int:
 def write_index(state: ReplayState, n: int) -> jax.Array:
     """(n,) int32: the rows that the next `insert` of n rows writes (prioritised replay gives the
     same rows their first priority)."""
-    return (state.insert_pos + jnp.arange(n, dtype=jnp.int32)) % capacity(state)
+    return (state.insert_pos + jnp.arange(n, dtype=jnp.int32)) % ring_length(state)
 
 
 def insert(state: ReplayState, rows: Transition) -> ReplayState:
-    """Writes rows (n, ...) at the write index, wrapping around and overwriting the oldest rows."""
+    """Writes rows (n, ...) at the write index, wrapping around and overwriting the oldest rows.
+    With a limit, n must not exceed it (validation checks every agent's replay against num_envs)."""
     cap = capacity(state)
     n = jax.tree.leaves(rows)[0].shape[0]
     if n > cap:
         raise ValueError(f"cannot insert {n} rows into a buffer of capacity {cap}")
     index = write_index(state, n)
     data = jax.tree.map(lambda buf, x: buf.at[index].set(x.astype(buf.dtype)), state.data, rows)
-    return ReplayState(
-        data,
-        (state.insert_pos + n) % cap,
-        jnp.minimum(state.size + n, cap).astype(jnp.int32),
+    length = ring_length(state)
+    return state._replace(
+        data=data,
+        insert_pos=((state.insert_pos + n) % length).astype(jnp.int32),
+        size=jnp.minimum(state.size + n, length).astype(jnp.int32),
     )
 
 
@@ -92,5 +109,5 @@ def sample_recent(
     it is clipped to [1, size]); the write index wraps, so "recent" follows it around the ring."""
     window = jnp.clip(window, 1, jnp.maximum(state.size, 1))
     back = jax.random.randint(key, shape, 0, window)  # 0 = the newest row
-    index = (state.insert_pos - 1 - back) % capacity(state)
+    index = (state.insert_pos - 1 - back) % ring_length(state)
     return take(state, index)

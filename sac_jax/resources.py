@@ -41,21 +41,23 @@ def free_device_bytes() -> tuple[int | None, str]:
 def check_fits(config: TrainConfig, carry_shapes, transition_bytes: int) -> int:
     """Raises ConfigError if the run's state cannot fit in free memory; returns the estimate in bytes.
 
-    The estimate is the loop carry (replay buffers, environment states, agent states of all seeds),
+    The estimate is the loop carry (replay buffers, environment states, agent states of all agents),
     plus the sampled batches of one env step and one more copy of the environment states for the
     step's temporaries; network activations are small beside these for the sizes SAC uses.
     """
     carry = tree_bytes(carry_shapes)
     env_states = tree_bytes(carry_shapes.env_state)
-    batches = config.num_seeds * config.updates_per_step * config.sac.batch_size * transition_bytes
+    batches = config.num_agents * config.updates_per_step * config.sac.batch_size * transition_bytes
     needed = carry + env_states + batches
     free, where = free_device_bytes()
     if free is None or needed <= USABLE_FRACTION * free:
         return needed
-    buffer = config.num_seeds * config.buffer_size * transition_bytes
+    buffer = config.num_agents * config.buffer_size * transition_bytes
     other = needed - buffer
-    fitting_buffer = int((USABLE_FRACTION * free - other) / (config.num_seeds * transition_bytes))
-    if fitting_buffer >= config.sac.batch_size:
+    fitting_buffer = int((USABLE_FRACTION * free - other) / (config.num_agents * transition_bytes))
+    if config.buffer_sizes:  # every variant's arrays take the largest capacity
+        fix = "train fewer --buffer-sizes in one program (each variant's arrays take the largest)"
+    elif fitting_buffer >= config.sac.batch_size:
         fix = f"lower --buffer-size to at most {fitting_buffer:,}, or use fewer --num-seeds"
     else:
         fix = "use fewer --num-seeds or --num-envs"

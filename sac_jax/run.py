@@ -25,6 +25,7 @@ from collections.abc import Callable, Iterator
 from typing import NamedTuple
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax.experimental import multihost_utils
 from rich.console import Console
@@ -35,7 +36,7 @@ from sac_jax import guard, replay, resources
 from sac_jax.checkpoint import CheckpointError, CheckpointStore
 from sac_jax.config import TrainConfig, from_dict, to_dict
 from sac_jax.logger import RunLogger
-from sac_jax.loop import Carry, ChunkControl, Trainer, make_trainer, place, reshard_replay, seed_keys
+from sac_jax.loop import Carry, ChunkControl, Trainer, agent_keys, make_trainer, place, reshard_replay
 from sac_jax.plotting import plot_curves, read_curve
 from sac_jax.validation import ConfigError, check_new_dir, validate
 
@@ -48,7 +49,7 @@ RESUMABLE_CHANGES = ("total_steps", "devices")
 class RunResult(NamedTuple):
     run_dir: str
     env_steps: list[int]
-    eval_returns: np.ndarray  # (evaluations, num_seeds) mean return per seed
+    eval_returns: np.ndarray  # (evaluations, num_agents) mean return per agent (seed)
     carry: Carry
     stopped_by: str | None  # name of the signal that interrupted the run, None if it completed
 
@@ -166,7 +167,7 @@ def _build(config: TrainConfig) -> _Job:
     """Environment and compiled-function builders, and the memory check; compiles nothing."""
     env = envs.make(config.env)
     trainer = make_trainer(config, env)
-    shapes = jax.eval_shape(trainer.init, seed_keys(config.seed, config.num_seeds))
+    shapes = jax.eval_shape(trainer.init, agent_keys(config))
     example = replay.transition_spec(trainer.obs_size, trainer.action_size)
     resources.check_fits(config, shapes, replay.nbytes(1, example))
     return _Job(config, trainer, shapes)
@@ -344,14 +345,19 @@ def _train(
 ) -> RunResult:
     config, trainer = job.config, job.trainer
     schedule = trainer.schedule
-    seeds = [config.seed + i for i in range(config.num_seeds)]
+    seeds, buffer_sizes = config.agent_seeds(), config.agent_buffer_sizes()
     eval_key = jax.random.PRNGKey(config.seed + 1_000_003)
     chunk_env_steps = schedule.chunk_steps * config.num_envs
     checkpoint_chunks = max(1, math.ceil(config.checkpoint_every / chunk_env_steps))
-    buffer_gib = config.num_seeds * resources.tree_bytes(job.carry_shapes.buffer) / 2**30
+    buffer_gib = resources.tree_bytes(job.carry_shapes.buffer) / 2**30
+    agents = f"{config.num_seeds} seed(s)"
+    replay_rows = f"{config.buffer_size:,}"
+    if config.buffer_sizes:
+        agents = f"{config.num_variants} variants x {agents}"
+        replay_rows = f"{' / '.join(f'{b:,}' for b in config.buffer_sizes)} (arrays of {replay_rows})"
     console.print(
         f"[bold]{config.env}[/]: obs {trainer.obs_size}, actions {trainer.action_size}, "
-        f"{config.num_seeds} seed(s) x {config.num_envs} envs, replay {config.buffer_size:,} "
+        f"{agents} x {config.num_envs} envs, replay {replay_rows} "
         f"transitions = {buffer_gib:.3f} GiB on {_devices(config, trainer)}; run dir {run_dir}"
     )
 
@@ -364,7 +370,7 @@ def _train(
     fused = None
     if restored is None:
         first_chunk, wall_offset = 0, 0.0
-        logger = RunLogger(log_dir, seeds)
+        logger = RunLogger(log_dir, seeds, buffer_sizes=buffer_sizes)
         if config.fused_eval:
             fused = _FusedRows(trainer.eval_slots, [])
     else:
@@ -373,7 +379,8 @@ def _train(
         # Rows still waiting for their evaluation are logged again from the earliest one on.
         waiting = record.get("fused_rows", [])
         logged_through = min([env_steps_after(r["chunk"]) - 1 for r in waiting] + [record["env_steps"]])
-        logger = RunLogger(log_dir, seeds, resume=(*record["rows"], logged_through))
+        resume = (*record["rows"], logged_through)
+        logger = RunLogger(log_dir, seeds, resume=resume, buffer_sizes=buffer_sizes)
         if config.fused_eval:
             fused = _FusedRows(trainer.eval_slots, waiting)
         console.print(f"resuming from the checkpoint at {record['env_steps']:,} env steps")
@@ -383,7 +390,9 @@ def _train(
         return wall_offset + time.perf_counter() - start_time
 
     def eval_keys(chunk: int) -> jax.Array:
-        return jax.random.split(jax.random.fold_in(eval_key, chunk), config.num_seeds)
+        # Each variant's agents evaluate as the seeds of a run of their own would.
+        keys = jax.random.split(jax.random.fold_in(eval_key, chunk), config.num_seeds)
+        return jnp.tile(keys, (config.num_variants, 1))
 
     def log_row(chunk, wall_time, returns, lengths, metrics, steps_per_sec) -> float:
         """`wall_time`: when the agent of the row was trained up to its env step; system.csv's row
@@ -450,7 +459,7 @@ def _train(
             cleanup.callback(logger.close)
             last_return = float("nan")
             if restored is None:
-                carry = trainer.init(seed_keys(config.seed, config.num_seeds))
+                carry = trainer.init(agent_keys(config))
                 if schedule.prefill_steps:  # none in a fused run: its first chunk collects the warm-up
                     carry = trainer.prefill(carry)
                 if fused is None:
@@ -491,7 +500,7 @@ def _train(
                             new_carry, metrics = trainer.train_chunk(carry, control)
                         metrics = jax.device_get(metrics)
                         carry = new_carry
-                        guard.check(metrics, seeds)
+                        guard.check(metrics, seeds, buffer_sizes)
                         chunk += 1
                         rate = chunk_env_steps / (time.perf_counter() - t0)
                         if fused is not None:
@@ -534,11 +543,11 @@ def _train(
                 ) from None
             finally:
                 logger.flush()
-                plot_curves(
-                    [(config.env, os.path.join(log_dir, "progress.csv"))],
-                    os.path.join(log_dir, "curve.png"),
-                    title=config.env,
-                )
+                progress_csv = os.path.join(log_dir, "progress.csv")
+                curves = [(config.env, progress_csv)]
+                if config.buffer_sizes:  # one curve per variant
+                    curves = [(f"buffer {b:,}", progress_csv, b) for b in config.buffer_sizes]
+                plot_curves(curves, os.path.join(log_dir, "curve.png"), title=config.env)
 
     except KeyboardInterrupt:
         if saved_chunk is None:

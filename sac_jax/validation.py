@@ -102,6 +102,7 @@ def validate(config: TrainConfig) -> None:
         )
     if config.num_envs > config.buffer_size:
         raise ConfigError(f"--num-envs {config.num_envs} exceeds --buffer-size {config.buffer_size}")
+    _check_buffer_sizes(config)
     if config.learning_starts > config.total_steps:
         raise ConfigError(
             f"--learning-starts {config.learning_starts} exceeds --total-steps {config.total_steps}; "
@@ -110,6 +111,32 @@ def validate(config: TrainConfig) -> None:
     check_devices(config)
     if config.output_dir is not None:
         check_new_dir(config.output_dir)
+
+
+def _check_buffer_sizes(config: TrainConfig) -> None:
+    """Variants of several replay capacities in one program (config.buffer_sizes)."""
+    sizes = config.buffer_sizes
+    if not sizes:
+        return
+    if any(not isinstance(b, int) or b <= 0 for b in sizes) or len(set(sizes)) != len(sizes):
+        got = " ".join(map(str, sizes))
+        raise ConfigError(f"--buffer-sizes must be distinct positive integers, got {got}")
+    if max(sizes) != config.buffer_size:
+        raise ConfigError(
+            f"--buffer-size {config.buffer_size} must equal the largest of --buffer-sizes "
+            f"({max(sizes)}): every variant's arrays take that many rows; pass --buffer-size {max(sizes)}"
+        )
+    smallest = min(sizes)
+    if smallest < max(config.num_envs, config.sac.batch_size):
+        raise ConfigError(
+            f"--buffer-sizes {smallest} is smaller than --num-envs {config.num_envs} or --batch-size "
+            f"{config.sac.batch_size}; use capacities of at least both"
+        )
+    if device_count(config) > 1 and config.device_mode == "data":
+        raise ConfigError(
+            "--buffer-sizes trains variants side by side, which --device-mode data cannot split; "
+            "use --device-mode seeds or --devices 1"
+        )
 
 
 def check_new_dir(path: str) -> None:
@@ -150,9 +177,12 @@ def check_devices(config: TrainConfig) -> None:
     if n == 1:
         return
     if config.device_mode == "seeds":
-        if config.num_seeds % n:
+        if config.num_agents % n:
+            agents = f"--num-seeds {config.num_seeds}"
+            if config.buffer_sizes:
+                agents = f"{config.num_agents} agents ({agents} x {config.num_variants} --buffer-sizes)"
             raise ConfigError(
-                f"--num-seeds {config.num_seeds} does not split across {n} devices in --device-mode "
+                f"{agents} does not split across {n} devices in --device-mode "
                 f"seeds; use a multiple of {n} or other --devices"
             )
         return

@@ -49,8 +49,8 @@ def test_summary_reads_final_returns_per_seed(tmp_path):
     assert "| x | 2,000 | 40 (30, 50) | 40 | 2 | 1.5 min |" in markdown_table([row])
 
 
-def _ablations(*args, out):
-    flags = ["--study", "optimizer", "--env", "pendulum", "--base", "pendulum", "--steps", "400"]
+def _ablations(*args, out, study="optimizer"):
+    flags = ["--study", study, "--env", "pendulum", "--base", "pendulum", "--steps", "400"]
     flags += ["--seeds", "1", "--eval-every", "200", "--out", str(out), *args]
     flags += ["--", "--learning-starts", "100", "--start-steps", "100", "--eval-episodes", "1"]
     env = dict(os.environ, SAC_JAX_CACHE_DIR=str(out / "xla"))
@@ -86,6 +86,25 @@ def test_a_study_split_over_calls_and_processes_equals_one_trained_alone(tmp_pat
     collected = _ablations("--collect", out=split)
     assert collected.returncode == 0, collected.stderr[-2000:]
     assert (study / "summary.md").read_text() == summary
+
+
+def test_the_buffer_study_trains_its_variants_in_one_program(tmp_path):
+    done = _ablations("--variants", "1", "2", out=tmp_path, study="buffer_size")
+    assert done.returncode == 0, done.stderr[-2000:]
+    study = tmp_path / "pendulum-buffer_size"
+    assert sorted(p.name for p in study.iterdir() if p.is_dir()) == ["variant1", "variant2"]
+    for i, size in [(1, 100_000), (2, 10_000)]:
+        run_dir = study / f"variant{i}"
+        assert json.loads((run_dir / "config.json").read_text())["buffer_size"] == size
+        record = json.loads((run_dir / "variant.json").read_text())
+        assert record["shared_program"] == ["buffer 1e+05", "buffer 1e+04"] and record["jobs"] == 1
+        assert (run_dir / "system.csv").exists()
+    rows = [progress_rows(study / f"variant{i}") for i in (1, 2)]
+    assert "buffer_size" not in rows[0][0] and [r["seed"] for r in rows[0]] == ["0", "0", "0"]
+    # 400 env steps fit in either capacity: in one program the two variants compute the same.
+    assert rows[0] == rows[1]
+    summary = (study / "summary.md").read_text()
+    assert "trained in one program with buffer 1e+05, buffer 1e+04" in summary
 
 
 def test_variant_cost_times_each_network_variant(tmp_path):

@@ -7,7 +7,7 @@ import numpy as np
 
 import envs
 from sac_jax.config import SACConfig, TrainConfig
-from sac_jax.loop import make_schedule, make_trainer, seed_keys
+from sac_jax.loop import agent_keys, make_schedule, make_trainer, seed_keys
 
 SMALL = TrainConfig(
     env="pendulum",
@@ -73,6 +73,34 @@ def test_seeds_vmapped_equal_separate_runs():
     # And the two agents really differ.
     a0 = jax.tree.leaves(results["both"][0])[0]
     assert not np.allclose(a0[0], a0[1])
+
+
+def test_variants_of_several_buffer_sizes_in_one_program_equal_runs_of_their_own():
+    # The report's buffer study in one program: each agent keeps only its variant's newest rows.
+    stacked = dataclasses.replace(SMALL, num_seeds=2, seed=3, buffer_sizes=(1000, 300))
+    trainer = make_trainer(stacked, envs.make("pendulum"))
+    carry = trainer.prefill(trainer.init(agent_keys(stacked)))
+    carry, metrics = trainer.train_chunk(carry)  # 500 transitions per agent by now
+    np.testing.assert_array_equal(carry.buffer.size, [500, 500, 300, 300])
+    np.testing.assert_array_equal(carry.buffer.insert_pos, [500, 500, 200, 200])
+    assert not np.any(carry.buffer.data.obs[2:, 300:])  # the small variant's rows past its capacity
+    results = []
+    for buffer_size in (1000, 300):
+        alone = dataclasses.replace(SMALL, num_seeds=2, seed=3, buffer_size=buffer_size)
+        t = make_trainer(alone, envs.make("pendulum"))
+        c, m = t.train_chunk(t.prefill(t.init(seed_keys(3, 2))))
+        results.append((c.sac.actor_params, m["critic_loss"]))
+    # Agents are variant-major: agent v * num_seeds + s is variant v's seed s.
+    for v, (params, loss) in enumerate(results):
+        for x, y in zip(
+            jax.tree.leaves((params, loss)),
+            jax.tree.leaves((carry.sac.actor_params, metrics["critic_loss"])),
+            strict=True,
+        ):
+            np.testing.assert_allclose(x, y[2 * v : 2 * v + 2], rtol=1e-4, atol=1e-6)
+    # The capacity matters: the two variants' agents of one seed have learnt differently.
+    loss = np.asarray(metrics["critic_loss"])
+    assert loss[0] != loss[2]
 
 
 def test_evaluation_reports_one_return_per_episode_and_seed():

@@ -86,3 +86,29 @@ def test_memory_estimate():
 def test_inserting_more_than_capacity_is_an_error():
     with pytest.raises(ValueError, match="capacity"):
         replay.insert(replay.init(2, replay.transition_spec(2, 1)), rows(0, 3))
+
+
+def test_a_ring_shorter_than_its_arrays_behaves_as_a_buffer_of_that_capacity():
+    # Variants of several capacities share one program with arrays of the largest (config.buffer_sizes).
+    example = replay.transition_spec(2, 1)
+    short, limited = replay.init(4, example), replay.init(10, example, limit=4)
+    insert = jax.jit(replay.insert)
+    for start, n in [(0, 3), (3, 3), (6, 4), (10, 1)]:
+        short, limited = insert(short, rows(start, n)), insert(limited, rows(start, n))
+        assert int(limited.insert_pos) == int(short.insert_pos) and int(limited.size) == int(short.size)
+        np.testing.assert_array_equal(replay.write_index(limited, 3), replay.write_index(short, 3))
+        for a, b in zip(jax.tree.leaves(limited.data), jax.tree.leaves(short.data), strict=True):
+            np.testing.assert_array_equal(a[:4], b)
+            np.testing.assert_array_equal(a[4:], 0)  # the rows past the limit are never written
+    key = jax.random.PRNGKey(0)
+    for draw in (
+        lambda s: replay.sample(s, key, (3, 8)),
+        lambda s: replay.sample_recent(s, key, (3, 8), jnp.array([1, 2, 4])[:, None]),
+    ):
+        for a, b in zip(jax.tree.leaves(draw(limited)), jax.tree.leaves(draw(short)), strict=True):
+            np.testing.assert_array_equal(a, b)
+    # Under vmap the limit is each agent's own: one program, two capacities.
+    both = jax.vmap(lambda limit: replay.init(10, example, limit))(jnp.array([10, 4]))
+    both = jax.vmap(insert, in_axes=(0, None))(both, rows(0, 7))
+    np.testing.assert_array_equal(both.size, [7, 4])
+    np.testing.assert_array_equal(both.data.reward[1, :4], [4, 5, 6, 3])
