@@ -15,10 +15,11 @@ Studies and their variants (the report's, plus the buffer sampling it points to)
 Every variant starts from `--base` (default `report`: the report's own algorithm and schedule, one
 env and one update per step; `classic` is today's twin-Q SAC at the same schedule) with the study's
 field changed; flags after `--` override further fields as in train.py. The seeds of a variant
-train together in one compiled program (vmap). The buffer study's variants share one program too
-(train.py's --buffer-sizes: every agent's arrays take the largest capacity, each ring wraps at its
-own), unless `--separate`; the other studies change the networks' shapes or functions, so their
-variants run one after another (or N at once, `--jobs`). Writes,
+train together in one compiled program (vmap). The buffer and optimizer studies' variants share one
+program too, unless `--separate` (train.py's --buffer-sizes: every agent's arrays take the largest
+capacity, each ring wraps at its own; --optimizers: Adam or AMSGrad by a flag in each agent's
+optimizer state); the other studies change the networks' shapes or functions, so their variants
+run one after another (or N at once, `--jobs`). Writes,
 under benchmarks/results/ablations/<env>-<study>/: one run directory per variant (config.json,
 progress.csv with a row per evaluation and seed, variant.json with its label, wall time, device,
 commit and the call's setting), the figure in the report's form (<env>-<study>.png/.svg:
@@ -61,8 +62,9 @@ from sac_jax.plotting import plot_curves, read_curve  # noqa: E402
 from sac_jax.validation import ConfigError, validate  # noqa: E402
 
 VARIANT_FILE = "variant.json"  # written last in a variant's directory: the variant finished
-# Studies whose variants differ only in a field that one program can vary per agent.
-SHARED_PROGRAM = {"buffer_size": "buffer_sizes"}
+# Studies whose variants differ only in a field that one program can vary per agent: the field of
+# the progress.csv column that names an agent's variant.
+SHARED_PROGRAM = {"buffer_size": "buffer_size", "optimizer": "optimizer"}
 
 # study -> [(label, {field: value} on TrainConfig, {field: value} on SACConfig)]
 STUDIES: dict[str, list[tuple[str, dict, dict]]] = {
@@ -162,16 +164,24 @@ def train_variant(config: TrainConfig, label: str, setting: dict, log_path: str 
 
 def shared_config(study: str, configs: list[TrainConfig], run_dir: str) -> TrainConfig:
     """One run of the variants `configs` of `study` (a SHARED_PROGRAM one), into `run_dir`."""
-    field = SHARED_PROGRAM[study]
-    assert field == "buffer_sizes"  # the one such study so far
-    sizes = tuple(c.buffer_size for c in configs)
-    return dataclasses.replace(configs[0], buffer_size=max(sizes), buffer_sizes=sizes, output_dir=run_dir)
+    if study == "buffer_size":
+        sizes = tuple(c.buffer_size for c in configs)
+        return dataclasses.replace(configs[0], buffer_size=max(sizes), buffer_sizes=sizes, output_dir=run_dir)
+    names = tuple(c.sac.optimizer for c in configs)
+    return dataclasses.replace(configs[0], optimizers=names, output_dir=run_dir)
 
 
-def train_together(shared: TrainConfig, variants: list[tuple[str, TrainConfig]], setting: dict) -> list[dict]:
+def variant_value(study: str, config: TrainConfig) -> str:
+    """How the shared run's progress.csv names the variant of `config` (see SHARED_PROGRAM)."""
+    return str(config.buffer_size if study == "buffer_size" else config.sac.optimizer)
+
+
+def train_together(
+    study: str, shared: TrainConfig, variants: list[tuple[str, TrainConfig]], setting: dict
+) -> list[dict]:
     """Trains the variants in their one program `shared`, then splits its run into a directory per
-    variant as a run of its own writes it (config.json, progress.csv without the buffer_size
-    column, system.csv) and removes the shared run's directory."""
+    variant as a run of its own writes it (config.json, progress.csv without the column naming
+    the variant, system.csv) and removes the shared run's directory."""
     labels = [label for label, _ in variants]
     wall_s = _train(shared, " + ".join(labels), None)
     with open(os.path.join(shared.output_dir, "progress.csv"), newline="") as f:
@@ -182,11 +192,11 @@ def train_together(shared: TrainConfig, variants: list[tuple[str, TrainConfig]],
         os.makedirs(run_dir)
         with open(os.path.join(run_dir, "config.json"), "w") as f:
             json.dump(to_dict(config), f, indent=2)
-        fields = [name for name in rows[0] if name != "buffer_size"]
+        column, value = SHARED_PROGRAM[study], variant_value(study, config)
         with open(os.path.join(run_dir, "progress.csv"), "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+            writer = csv.DictWriter(f, fieldnames=[n for n in rows[0] if n != column], extrasaction="ignore")
             writer.writeheader()
-            writer.writerows(r for r in rows if r["buffer_size"] == str(config.buffer_size))
+            writer.writerows(r for r in rows if r[column] == value)
         shutil.copy(os.path.join(shared.output_dir, "system.csv"), run_dir)
         results.append(_finish(run_dir, label, wall_s, dict(setting, shared_program=labels)))
     shutil.rmtree(shared.output_dir)
@@ -270,7 +280,7 @@ def main() -> None:
     parser.add_argument(
         "--separate",
         action="store_true",
-        help="train the buffer study's variants one program each rather than in one shared program",
+        help="train the buffer and optimizer studies' variants one program each, not in one shared program",
     )
     parser.add_argument("--collect", action="store_true", help="only redraw the figure and table")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "ablations"))
@@ -338,9 +348,12 @@ def main() -> None:
     started, failed = time.perf_counter(), []
     if together:
         if args.jobs > 1:
-            print("--jobs: the buffer study's variants share one program; training them in it", flush=True)
+            print(
+                f"--jobs: the {args.study} study's variants share one program; training them in it",
+                flush=True,
+            )
         try:
-            for row in train_together(shared, list(configs.values()), setting):
+            for row in train_together(args.study, shared, list(configs.values()), setting):
                 print(json.dumps(row), flush=True)
         except ConfigError as e:
             fail(str(e))

@@ -12,6 +12,7 @@ import optax
 from sac_jax import distributions, losses, normalizer
 from sac_jax.config import SACConfig
 from sac_jax.networks import Actor, Critic, Value
+from sac_jax.optimizers import adam_or_amsgrad
 from sac_jax.replay import Transition
 
 OPTIMIZERS: dict[str, Callable[[float], optax.GradientTransformation]] = {
@@ -61,8 +62,13 @@ def make_agent(
     action_size: int,
     axis_name: str | None = None,
     noise_shards: int = 1,
+    optimizer_per_agent: bool = False,
 ) -> Agent:
     """The agent's pure functions for `config`.
+
+    `optimizer_per_agent`: every optimiser is Adam or AMSGrad by a flag in its state
+    (sac_jax.optimizers; set with `optimizers.use_amsgrad`, default Adam), so that vmapped agents
+    of both share one program; config.optimizer is then unused.
 
     `axis_name`: the update runs data-parallel over that mapped axis (shard_map or pmap), each
     device holding an equal share of the batch. Every gradient is averaged over the axis
@@ -83,7 +89,7 @@ def make_agent(
     )
 
     def make_opt(learning_rate: float) -> optax.GradientTransformation:
-        opt = OPTIMIZERS[config.optimizer](learning_rate)
+        opt = (adam_or_amsgrad if optimizer_per_agent else OPTIMIZERS[config.optimizer])(learning_rate)
         return optax.flatten(opt) if config.flatten_optimizer else opt
 
     actor_opt = make_opt(config.actor_lr)

@@ -89,6 +89,10 @@ class TrainConfig:
     sizes the run trains V x num_seeds agents, agent v * num_seeds + s keeping only the newest
     buffer_sizes[v] transitions and seeded with seed + s, as a run of its own with that
     buffer_size would be. Every agent's arrays take buffer_size rows, which must be the largest."""
+    optimizers: tuple[str, ...] = ()
+    """Optimizers of variants trained in one program (the report's optimizer study): 'adam' and/or
+    'amsgrad', agent v * num_seeds + s using optimizers[v] for its three optimisers and seeded with
+    seed + s (see sac_jax/optimizers.py); sac.optimizer is then unused. Not with buffer_sizes."""
     replay_sampling: str = "uniform"
     """How updates sample the replay: 'uniform', 'ere' (emphasise recent experience, see
     sac_jax/sampling.py) or 'per' (proportional prioritised replay, see sac_jax/priority.py)."""
@@ -141,9 +145,19 @@ class TrainConfig:
     """Algorithm settings."""
 
     @property
+    def variants(self) -> tuple[str, tuple] | None:
+        """(field, values) of the variants that share the program (`buffer_sizes` or `optimizers`),
+        None for a run of one variant."""
+        if self.buffer_sizes:
+            return "buffer_size", self.buffer_sizes
+        if self.optimizers:
+            return "optimizer", self.optimizers
+        return None
+
+    @property
     def num_variants(self) -> int:
-        """Variants trained side by side (several only with `buffer_sizes`)."""
-        return max(1, len(self.buffer_sizes))
+        """Variants trained side by side in one program."""
+        return len(self.variants[1]) if self.variants else 1
 
     @property
     def num_agents(self) -> int:
@@ -154,9 +168,12 @@ class TrainConfig:
         """The seed of each agent, in the order of the program's leading axis."""
         return [self.seed + s for _ in range(self.num_variants) for s in range(self.num_seeds)]
 
-    def agent_buffer_sizes(self) -> list[int] | None:
-        """Each agent's replay capacity when `buffer_sizes` makes variants of one program, else None."""
-        return [b for b in self.buffer_sizes for _ in range(self.num_seeds)] or None
+    def agent_variants(self) -> tuple[str, list] | None:
+        """(field, each agent's value) when variants share the program, else None."""
+        if not self.variants:
+            return None
+        field, values = self.variants
+        return field, [v for v in values for _ in range(self.num_seeds)]
 
 
 def to_dict(config: TrainConfig) -> dict:
@@ -168,6 +185,7 @@ def from_dict(data: dict) -> TrainConfig:
     if "hidden_sizes" in sac:
         sac["hidden_sizes"] = tuple(sac["hidden_sizes"])
     train = {**data, "sac": SACConfig(**sac)}
-    if "buffer_sizes" in train:
-        train["buffer_sizes"] = tuple(train["buffer_sizes"])
+    for name in ("buffer_sizes", "optimizers"):
+        if name in train:
+            train[name] = tuple(train[name])
     return TrainConfig(**train)

@@ -47,13 +47,14 @@ class DivergenceError(RuntimeError):
     """Training produced non-finite values; the message names the quantity, seed and env step."""
 
 
-def check(metrics: dict[str, np.ndarray], seeds: list[int], buffer_sizes: list[int] | None = None) -> None:
+def check(metrics: dict[str, np.ndarray], seeds: list[int], variants: tuple[str, list] | None = None) -> None:
     """Raises DivergenceError for the earliest non-finite quantity in a chunk's host-side metrics
     (at equal steps, the first in GUARDED_METRICS order, then the parameters). `seeds` (and, for
-    variants of several replay capacities in one program, `buffer_sizes`) name each agent."""
+    variants in one program, `variants`: the field and each agent's value) name each agent."""
     agents = [f"seed {s}" for s in seeds]
-    if buffer_sizes:
-        agents = [f"buffer {b:,}, {a}" for b, a in zip(buffer_sizes, agents, strict=True)]
+    if variants:
+        field, values = variants
+        agents = [f"{field} {v}, {a}" for v, a in zip(values, agents, strict=True)]
     worst = None
     for name in (*GUARDED_METRICS, "parameters"):
         steps = np.asarray(metrics.get(PREFIX + name, -1)).reshape(-1)

@@ -1,6 +1,7 @@
 """Writes a run's progress: progress.csv (one row per evaluation and seed), system.csv (memory per
-chunk) and TensorBoard events. A run of several replay capacities in one program
-(config.buffer_sizes) writes one row per evaluation and agent, with a `buffer_size` column.
+chunk) and TensorBoard events. A run of several variants in one program (config.buffer_sizes or
+config.optimizers) writes one row per evaluation and agent, with a column naming its variant
+(`buffer_size` or `optimizer`).
 
 A resumed run keeps exactly the rows its checkpoint counted and drops any written after it; its
 TensorBoard writer starts with a purge step, so TensorBoard discards the old events from that step on.
@@ -30,6 +31,9 @@ FIELDS = (
     "env_steps_per_sec",
 )
 
+
+# The column a run of several variants in one program adds after "seed", one per kind of variant.
+VARIANT_FIELDS = ("buffer_size", "optimizer")
 
 SYSTEM_FIELDS = ("env_steps", "wall_time", "device_bytes_in_use", "device_peak_bytes", "host_rss_bytes")
 
@@ -70,22 +74,22 @@ class _Csv:
 
 
 class RunLogger:
-    """`seeds`: each agent's seed; `buffer_sizes`: each agent's replay capacity when the run trains
-    several in one program. `resume=(progress_rows, system_rows, env_steps)` continues the files of
-    a resumed run."""
+    """`seeds`: each agent's seed; `variants`: (field, each agent's value) when variants share the
+    program. `resume=(progress_rows, system_rows, env_steps)` continues the files of a resumed run."""
 
     def __init__(
         self,
         run_dir: str,
         seeds: list[int],
         resume: tuple[int, int, int] | None = None,
-        buffer_sizes: list[int] | None = None,
+        variants: tuple[str, list] | None = None,
     ):
         from tensorboardX import SummaryWriter
 
-        self.seeds, self.buffer_sizes = seeds, buffer_sizes
+        self.seeds = seeds
+        self.variant_field, self.variant_values = variants if variants else (None, None)
         progress_rows, system_rows, purge_step = resume if resume else (None, None, None)
-        fields = FIELDS if buffer_sizes is None else (*FIELDS[:3], "buffer_size", *FIELDS[3:])
+        fields = FIELDS if variants is None else (*FIELDS[:3], self.variant_field, *FIELDS[3:])
         self._progress = _Csv(os.path.join(run_dir, "progress.csv"), fields, progress_rows)
         self._system = _Csv(os.path.join(run_dir, "system.csv"), SYSTEM_FIELDS, system_rows)
         # Events at steps >= purge_step in earlier files are discarded by TensorBoard. The suffix keeps
@@ -128,7 +132,7 @@ class RunLogger:
                 "env_steps": env_steps,
                 "wall_time": round(wall_time, 3),
                 "seed": seed,
-                **({"buffer_size": self.buffer_sizes[i]} if self.buffer_sizes else {}),
+                **({self.variant_field: self.variant_values[i]} if self.variant_field else {}),
                 "eval_return_mean": float(np.mean(returns[i])),
                 "eval_return_min": float(np.min(returns[i])),
                 "eval_return_max": float(np.max(returns[i])),
@@ -138,9 +142,11 @@ class RunLogger:
             for name in ("critic_loss", "actor_loss", "alpha", "entropy", "q_mean"):
                 row[name] = float(metrics[name][i]) if name in metrics else ""
             self._progress.write(row)
-            tag = f"seed_{seed}" if not self.buffer_sizes else f"buffer_{self.buffer_sizes[i]}/seed_{seed}"
+            tag = f"seed_{seed}"
+            if self.variant_field:
+                tag = f"{self.variant_field}_{self.variant_values[i]}/{tag}"
             for name, value in row.items():
-                if name not in ("env_steps", "seed", "buffer_size") and value != "":
+                if name not in ("env_steps", "seed", self.variant_field) and value != "":
                     self._tb.add_scalar(f"{tag}/{name}", value, env_steps)
         self.flush()
 

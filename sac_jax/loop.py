@@ -4,7 +4,8 @@
 chunks only (for logging, evaluation and checkpoints). One chunk is a `lax.scan` over batched
 environment steps, each followed by `updates_per_step` gradient updates, with no host sync inside.
 Every array of the carry has a leading axis of size `config.num_agents`: num_seeds agents, or
-num_seeds of each replay capacity in `config.buffer_sizes` (variants of one program, see replay.py).
+num_seeds of each variant that shares the program (`config.buffer_sizes`: each agent's ring wraps
+at its own capacity, see replay.py; `config.optimizers`: Adam or AMSGrad, see optimizers.py).
 
 On several devices (`devices`, config.devices) the same functions run either data-parallel
 (device_mode 'data': shard_map over a mesh axis, each device stepping num_envs/N envs into its own
@@ -29,7 +30,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from envs import wrappers
-from sac_jax import guard, normalizer, priority, replay, sampling
+from sac_jax import guard, normalizer, optimizers, priority, replay, sampling
 from sac_jax.agent import Agent, SACState, make_agent
 from sac_jax.config import TrainConfig
 from sac_jax.replay import ReplayState, Transition
@@ -167,7 +168,9 @@ def make_trainer(
     episode_env = wrap_for_training(env, config)
     train_env = wrappers.AutoReset(episode_env)
     obs_size, action_size = episode_env.observation_size, env.action_size
-    agent = make_agent(sac, obs_size, action_size, axis_name=axis)
+    agent = make_agent(
+        sac, obs_size, action_size, axis_name=axis, optimizer_per_agent=bool(config.optimizers)
+    )
     schedule = make_schedule(config)
     n, k = config.num_envs, config.updates_per_step
     # What one device holds and does of each agent's envs, replay and batch.
@@ -191,12 +194,14 @@ def make_trainer(
         """This device's block of a global (n, ...) array; `x` itself on one device."""
         return jax.lax.dynamic_slice_in_dim(x, shard_index() * local_envs, local_envs) if axis else x
 
-    def init_one(key: jax.Array, ring_length: jax.Array | None) -> Carry:
+    def init_one(key: jax.Array, ring_length: jax.Array | None, amsgrad: jax.Array | None) -> Carry:
         key, key_agent, key_env = jax.random.split(key, 3)
         # Device d resets envs [d n/N, (d+1) n/N) of the single-device run, with the same keys.
         env_state = jax.vmap(train_env.reset)(own_rows(jax.random.split(key_env, n)))
         example = replay.transition_spec(obs_size, action_size)
         sac_state = agent.init(key_agent)
+        if amsgrad is not None:
+            sac_state = optimizers.use_amsgrad(sac_state, amsgrad)
         evals = None
         if fused:  # idle slots holding valid states (they are stepped all the same, and ignored)
             idle = eval_reset(jax.random.split(jax.random.fold_in(key_env, 1), m))
@@ -425,13 +430,15 @@ def make_trainer(
     common = dict(
         agent=agent, schedule=schedule, obs_size=obs_size, action_size=action_size, eval_slots=slots
     )
-    # Each agent's ring length when variants of several replay capacities share the program.
-    ring_lengths = None
+    # Each agent's ring length, or its optimizer, when variants of several share the program.
+    ring_lengths = amsgrad = None
     if config.buffer_sizes:
         ring_lengths = np.repeat(np.asarray(config.buffer_sizes, np.int32), config.num_seeds)
+    if config.optimizers:
+        amsgrad = np.repeat(np.asarray([o == "amsgrad" for o in config.optimizers]), config.num_seeds)
 
     def init(keys: jax.Array) -> Carry:
-        return jax.vmap(init_one)(keys, ring_lengths)
+        return jax.vmap(init_one)(keys, ring_lengths, amsgrad)
 
     prefill = jax.vmap(prefill_one)
     evaluate = jax.vmap(evaluate_one)

@@ -7,18 +7,21 @@ from collections import defaultdict
 
 import numpy as np
 
+from sac_jax.logger import VARIANT_FIELDS
 
-def read_curve(progress_csv: str, buffer_size: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+
+def read_curve(progress_csv: str, variant: tuple[str, object] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Returns env steps (T,) and per-agent mean eval returns (agents, T) from a progress.csv, the
-    agents in the order of its rows; `buffer_size` keeps only that variant's agents (a run of
-    several replay capacities in one program, whose rows name theirs)."""
-    by_seed: dict[tuple[str, str], dict[int, float]] = defaultdict(dict)
+    agents in the order of its rows; `variant` (field, value) keeps only that variant's agents (a
+    run of several variants in one program, whose rows name theirs in a column of that field)."""
+    field, value = variant if variant else (None, None)
+    by_seed: dict[tuple[str, ...], dict[int, float]] = defaultdict(dict)
     with open(progress_csv, newline="") as f:
         for row in csv.DictReader(f):
-            variant = row.get("buffer_size", "")
-            if buffer_size is not None and variant != str(buffer_size):
+            agent = (row["seed"], *(row.get(name, "") for name in VARIANT_FIELDS))
+            if field is not None and row[field] != str(value):
                 continue
-            by_seed[variant, row["seed"]][int(row["env_steps"])] = float(row["eval_return_mean"])
+            by_seed[agent][int(row["env_steps"])] = float(row["eval_return_mean"])
     steps = sorted(set.intersection(*(set(v) for v in by_seed.values()))) if by_seed else []
     returns = np.array([[curve[s] for s in steps] for curve in by_seed.values()])
     return np.asarray(steps), returns.reshape(len(by_seed), len(steps))
@@ -26,7 +29,7 @@ def read_curve(progress_csv: str, buffer_size: int | None = None) -> tuple[np.nd
 
 def plot_curves(runs: list[tuple], out_paths: str | list[str], title: str = "") -> list[dict]:
     """Draws one mean curve with a min-max band per (label, progress.csv) pair, or (label,
-    progress.csv, buffer_size) for one variant of a run of several replay capacities, to each of
+    progress.csv, (field, value)) for one variant of a run of several variants, to each of
     `out_paths` (the format follows the extension: .png, .svg, .pdf). Returns the plotted series:
     label, env steps, mean, min and max over seeds."""
     import matplotlib

@@ -35,8 +35,8 @@ class Policy(NamedTuple):
 
 def load_policy(run_dir: str, seed_index: int = 0, checkpoint: int | None = None) -> Policy:
     """The policy of seed `seed_index` at checkpoint `checkpoint` (env steps; default the latest).
-    A run of several replay capacities (config.buffer_sizes) counts its agents variant-major:
-    index v * num_seeds + s.
+    A run of several variants in one program (config.buffer_sizes, config.optimizers) counts its
+    agents variant-major: index v * num_seeds + s.
 
     Reads only the agent state, never the replay buffer."""
     from sac_jax.run import load_config  # run imports the training loop; only its reader is needed
@@ -44,12 +44,12 @@ def load_policy(run_dir: str, seed_index: int = 0, checkpoint: int | None = None
     config = load_config(run_dir)
     if not 0 <= seed_index < config.num_agents:
         trained = f"{config.num_seeds} seed(s)"
-        if config.buffer_sizes:
+        if config.variants:
             trained = f"{config.num_agents} agents ({config.num_variants} variants x {trained})"
         raise CheckpointError(f"--seed-index {seed_index} is out of range: the run trained {trained}")
     env = envs.make(config.env)
     obs_size = wrap_for_training(env, config).observation_size
-    agent = make_agent(config.sac, obs_size, env.action_size)
+    agent = make_agent(config.sac, obs_size, env.action_size, optimizer_per_agent=bool(config.optimizers))
     store = CheckpointStore(run_dir, create=False)
     try:
         steps = store.steps()

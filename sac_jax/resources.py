@@ -55,8 +55,8 @@ def check_fits(config: TrainConfig, carry_shapes, transition_bytes: int) -> int:
     buffer = config.num_agents * config.buffer_size * transition_bytes
     other = needed - buffer
     fitting_buffer = int((USABLE_FRACTION * free - other) / (config.num_agents * transition_bytes))
-    if config.buffer_sizes:  # every variant's arrays take the largest capacity
-        fix = "train fewer --buffer-sizes in one program (each variant's arrays take the largest)"
+    if config.variants:  # variants in one program: every agent's arrays take the largest capacity
+        fix = "train fewer variants in one program, or use fewer --num-seeds"
     elif fitting_buffer >= config.sac.batch_size:
         fix = f"lower --buffer-size to at most {fitting_buffer:,}, or use fewer --num-seeds"
     else:

@@ -345,15 +345,17 @@ def _train(
 ) -> RunResult:
     config, trainer = job.config, job.trainer
     schedule = trainer.schedule
-    seeds, buffer_sizes = config.agent_seeds(), config.agent_buffer_sizes()
+    seeds, variants = config.agent_seeds(), config.agent_variants()
     eval_key = jax.random.PRNGKey(config.seed + 1_000_003)
     chunk_env_steps = schedule.chunk_steps * config.num_envs
     checkpoint_chunks = max(1, math.ceil(config.checkpoint_every / chunk_env_steps))
     buffer_gib = resources.tree_bytes(job.carry_shapes.buffer) / 2**30
     agents = f"{config.num_seeds} seed(s)"
     replay_rows = f"{config.buffer_size:,}"
+    if config.variants:
+        field, values = config.variants
+        agents = f"{config.num_variants} variants ({field} {' / '.join(map(str, values))}) x {agents}"
     if config.buffer_sizes:
-        agents = f"{config.num_variants} variants x {agents}"
         replay_rows = f"{' / '.join(f'{b:,}' for b in config.buffer_sizes)} (arrays of {replay_rows})"
     console.print(
         f"[bold]{config.env}[/]: obs {trainer.obs_size}, actions {trainer.action_size}, "
@@ -370,7 +372,7 @@ def _train(
     fused = None
     if restored is None:
         first_chunk, wall_offset = 0, 0.0
-        logger = RunLogger(log_dir, seeds, buffer_sizes=buffer_sizes)
+        logger = RunLogger(log_dir, seeds, variants=variants)
         if config.fused_eval:
             fused = _FusedRows(trainer.eval_slots, [])
     else:
@@ -380,7 +382,7 @@ def _train(
         waiting = record.get("fused_rows", [])
         logged_through = min([env_steps_after(r["chunk"]) - 1 for r in waiting] + [record["env_steps"]])
         resume = (*record["rows"], logged_through)
-        logger = RunLogger(log_dir, seeds, resume=resume, buffer_sizes=buffer_sizes)
+        logger = RunLogger(log_dir, seeds, resume=resume, variants=variants)
         if config.fused_eval:
             fused = _FusedRows(trainer.eval_slots, waiting)
         console.print(f"resuming from the checkpoint at {record['env_steps']:,} env steps")
@@ -500,7 +502,7 @@ def _train(
                             new_carry, metrics = trainer.train_chunk(carry, control)
                         metrics = jax.device_get(metrics)
                         carry = new_carry
-                        guard.check(metrics, seeds, buffer_sizes)
+                        guard.check(metrics, seeds, variants)
                         chunk += 1
                         rate = chunk_env_steps / (time.perf_counter() - t0)
                         if fused is not None:
@@ -545,8 +547,9 @@ def _train(
                 logger.flush()
                 progress_csv = os.path.join(log_dir, "progress.csv")
                 curves = [(config.env, progress_csv)]
-                if config.buffer_sizes:  # one curve per variant
-                    curves = [(f"buffer {b:,}", progress_csv, b) for b in config.buffer_sizes]
+                if config.variants:  # one curve per variant
+                    field, values = config.variants
+                    curves = [(f"{field} {v}", progress_csv, (field, v)) for v in values]
                 plot_curves(curves, os.path.join(log_dir, "curve.png"), title=config.env)
 
     except KeyboardInterrupt:

@@ -103,6 +103,7 @@ def validate(config: TrainConfig) -> None:
     if config.num_envs > config.buffer_size:
         raise ConfigError(f"--num-envs {config.num_envs} exceeds --buffer-size {config.buffer_size}")
     _check_buffer_sizes(config)
+    _check_optimizers(config)
     if config.learning_starts > config.total_steps:
         raise ConfigError(
             f"--learning-starts {config.learning_starts} exceeds --total-steps {config.total_steps}; "
@@ -137,6 +138,17 @@ def _check_buffer_sizes(config: TrainConfig) -> None:
             "--buffer-sizes trains variants side by side, which --device-mode data cannot split; "
             "use --device-mode seeds or --devices 1"
         )
+
+
+def _check_optimizers(config: TrainConfig) -> None:
+    """Variants of Adam and AMSGrad in one program (config.optimizers)."""
+    names = config.optimizers
+    if not names:
+        return
+    if config.buffer_sizes:
+        raise ConfigError("--optimizers and --buffer-sizes cannot be combined; pass one of them per run")
+    if any(n not in ("adam", "amsgrad") for n in names) or len(set(names)) != len(names):
+        raise ConfigError(f"--optimizers must be distinct names of adam and amsgrad, got {' '.join(names)}")
 
 
 def check_new_dir(path: str) -> None:
@@ -179,8 +191,8 @@ def check_devices(config: TrainConfig) -> None:
     if config.device_mode == "seeds":
         if config.num_agents % n:
             agents = f"--num-seeds {config.num_seeds}"
-            if config.buffer_sizes:
-                agents = f"{config.num_agents} agents ({agents} x {config.num_variants} --buffer-sizes)"
+            if config.variants:
+                agents = f"{config.num_agents} agents ({agents} x {config.num_variants} variants)"
             raise ConfigError(
                 f"{agents} does not split across {n} devices in --device-mode "
                 f"seeds; use a multiple of {n} or other --devices"

@@ -61,7 +61,7 @@ def _ablations(*args, out, study="optimizer"):
 def test_a_study_split_over_calls_and_processes_equals_one_trained_alone(tmp_path):
     alone, split = tmp_path / "alone", tmp_path / "split"
     assert _ablations("--variants", "1", out=alone).returncode == 0
-    first = _ablations("--variants", "1", "0", "--jobs", "2", out=split)
+    first = _ablations("--variants", "1", "0", "--jobs", "2", "--separate", out=split)
     assert first.returncode == 0, first.stderr[-2000:]
     study = split / "pendulum-optimizer"
     # The same variant, in a process of its own beside another, learns exactly the same.
@@ -88,23 +88,36 @@ def test_a_study_split_over_calls_and_processes_equals_one_trained_alone(tmp_pat
     assert (study / "summary.md").read_text() == summary
 
 
-def test_the_buffer_study_trains_its_variants_in_one_program(tmp_path):
-    done = _ablations("--variants", "1", "2", out=tmp_path, study="buffer_size")
+@pytest.mark.parametrize(
+    "study, indices, field, values, labels",
+    [
+        ("buffer_size", (1, 2), "buffer_size", (100_000, 10_000), ["buffer 1e+05", "buffer 1e+04"]),
+        ("optimizer", (0, 1), "optimizer", ("adam", "amsgrad"), ["Adam", "AMSGrad"]),
+    ],
+)
+def test_the_buffer_and_optimizer_studies_train_their_variants_in_one_program(
+    tmp_path, study, indices, field, values, labels
+):
+    done = _ablations("--variants", *map(str, indices), out=tmp_path, study=study)
     assert done.returncode == 0, done.stderr[-2000:]
-    study = tmp_path / "pendulum-buffer_size"
-    assert sorted(p.name for p in study.iterdir() if p.is_dir()) == ["variant1", "variant2"]
-    for i, size in [(1, 100_000), (2, 10_000)]:
-        run_dir = study / f"variant{i}"
-        assert json.loads((run_dir / "config.json").read_text())["buffer_size"] == size
+    study_dir = tmp_path / f"pendulum-{study}"
+    # One directory per variant, as a variant trained alone leaves it; the shared run's is gone.
+    assert sorted(p.name for p in study_dir.iterdir() if p.is_dir()) == [f"variant{i}" for i in indices]
+    for i, value in zip(indices, values, strict=True):
+        run_dir = study_dir / f"variant{i}"
+        config = json.loads((run_dir / "config.json").read_text())
+        assert (config["buffer_size"] if field == "buffer_size" else config["sac"]["optimizer"]) == value
         record = json.loads((run_dir / "variant.json").read_text())
-        assert record["shared_program"] == ["buffer 1e+05", "buffer 1e+04"] and record["jobs"] == 1
+        assert record["shared_program"] == labels and record["jobs"] == 1
         assert (run_dir / "system.csv").exists()
-    rows = [progress_rows(study / f"variant{i}") for i in (1, 2)]
-    assert "buffer_size" not in rows[0][0] and [r["seed"] for r in rows[0]] == ["0", "0", "0"]
-    # 400 env steps fit in either capacity: in one program the two variants compute the same.
-    assert rows[0] == rows[1]
-    summary = (study / "summary.md").read_text()
-    assert "trained in one program with buffer 1e+05, buffer 1e+04" in summary
+    rows = [progress_rows(study_dir / f"variant{i}") for i in indices]
+    assert field not in rows[0][0] and [r["seed"] for r in rows[0]] == ["0", "0", "0"]
+    if study == "buffer_size":  # 400 env steps fit in either capacity: the variants compute the same
+        assert rows[0] == rows[1]
+    else:  # Adam and AMSGrad do not
+        assert rows[0][-1]["critic_loss"] != rows[1][-1]["critic_loss"]
+    summary = (study_dir / "summary.md").read_text()
+    assert f"trained in one program with {', '.join(labels)}" in summary
 
 
 def test_variant_cost_times_each_network_variant(tmp_path):

@@ -137,6 +137,18 @@ CASES = [
         ["--buffer-sizes 100 is smaller than", "--batch-size"],
     ),
     ("repeated variant buffers", "new", [*PENDULUM, "--buffer-sizes", "100000", "100000"], ["distinct"]),
+    (
+        "unknown variant optimizer",
+        "new",
+        [*PENDULUM, "--optimizers", "adam", "sgd"],
+        ["--optimizers", "amsgrad"],
+    ),
+    (
+        "two kinds of variants at once",
+        "new",
+        [*PENDULUM, "--optimizers", "adam", "amsgrad", "--buffer-sizes", "100000", "1000"],
+        ["cannot be combined"],
+    ),
     ("negative seed", "new", [*PENDULUM, "--seed", "-3"], ["--seed"]),
     ("not a number", "new", [*PENDULUM, "--num-envs", "ten"], ["--num-envs", "'ten'", "--help"]),
     ("misspelt flag", "new", [*PENDULUM, "--nm-envs", "3"], ["--nm-envs", "did you mean --num-envs?"]),

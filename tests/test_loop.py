@@ -103,6 +103,27 @@ def test_variants_of_several_buffer_sizes_in_one_program_equal_runs_of_their_own
     assert loss[0] != loss[2]
 
 
+def test_adam_and_amsgrad_variants_in_one_program_equal_runs_of_their_own():
+    stacked = dataclasses.replace(SMALL, num_seeds=2, seed=3, optimizers=("adam", "amsgrad"))
+    trainer = make_trainer(stacked, envs.make("pendulum"))
+    carry, metrics = trainer.train_chunk(trainer.prefill(trainer.init(agent_keys(stacked))))
+    np.testing.assert_array_equal(carry.sac.critic_opt_state[0].amsgrad, [False, False, True, True])
+    for v, name in enumerate(("adam", "amsgrad")):
+        alone = dataclasses.replace(
+            SMALL, num_seeds=2, seed=3, sac=dataclasses.replace(SMALL.sac, optimizer=name)
+        )
+        t = make_trainer(alone, envs.make("pendulum"))
+        c, m = t.train_chunk(t.prefill(t.init(seed_keys(3, 2))))
+        for x, y in zip(
+            jax.tree.leaves((c.sac.actor_params, m["critic_loss"])),
+            jax.tree.leaves((carry.sac.actor_params, metrics["critic_loss"])),
+            strict=True,
+        ):
+            np.testing.assert_allclose(x, y[2 * v : 2 * v + 2], rtol=1e-4, atol=1e-6)
+    loss = np.asarray(metrics["critic_loss"])
+    assert loss[0] != loss[2]  # the optimizer matters
+
+
 def test_evaluation_reports_one_return_per_episode_and_seed():
     config = dataclasses.replace(SMALL, num_seeds=2, eval_episodes=3)
     trainer = make_trainer(config, envs.make("pendulum"))
