@@ -70,8 +70,8 @@ class TrainConfig:
     seed: int = 0
     """Seed of the first agent; agent k uses seed + k."""
     num_seeds: int = 1
-    """Independent agents trained together in one compiled program (vmap); with `buffer_sizes`,
-    the seeds of each variant."""
+    """Independent agents trained together in one compiled program (vmap); with `buffer_sizes` or
+    `optimizers`, the seeds of each variant."""
     total_steps: int = 1_000_000
     """Environment steps per agent, summed over its parallel environments."""
     num_envs: int = 1
@@ -87,8 +87,9 @@ class TrainConfig:
     buffer_sizes: tuple[int, ...] = ()
     """Replay capacities of variants trained in one program (the report's buffer study): with V
     sizes the run trains V x num_seeds agents, agent v * num_seeds + s keeping only the newest
-    buffer_sizes[v] transitions and seeded with seed + s, as a run of its own with that
-    buffer_size would be. Every agent's arrays take buffer_size rows, which must be the largest."""
+    buffer_sizes[v] transitions and seeded with seed + s, so that it learns as in a run of its own
+    with that buffer_size, up to float rounding. Every agent's arrays take buffer_size rows, which
+    must be the largest."""
     optimizers: tuple[str, ...] = ()
     """Optimizers of variants trained in one program (the report's optimizer study): 'adam' and/or
     'amsgrad', agent v * num_seeds + s using optimizers[v] for its three optimisers and seeded with

@@ -3,9 +3,9 @@
 `adam_or_amsgrad(lr)` keeps AMSGrad's state (count, first and second moments and the running
 maximum of the bias-corrected second moment) plus a flag, and divides by the running maximum
 where the flag is set (AMSGrad, as optax.amsgrad) and by the bias-corrected second moment where
-it is not (Adam, as optax.adam); the same arithmetic as optax's, so an agent learns as it would
-with that optimizer of its own, up to float rounding. The flag is an array of the state: vmapped
-agents each carry their own, set by `use_amsgrad` after `init`.
+it is not (Adam, as optax.adam): optax's own arithmetic, the same bit for bit
+(tests/test_optimizers.py). The flag is an array of the state: vmapped agents each carry their
+own, set by `use_amsgrad` after `init`.
 """
 
 from __future__ import annotations
