@@ -56,19 +56,28 @@ def test_a_prioritized_run_split_in_two_is_the_uninterrupted_run(tmp_path):
     assert runs.progress_rows(tmp_path / "run") == runs.progress_rows(whole.run_dir)
 
 
-def test_a_run_of_several_buffer_sizes_split_in_two_is_the_uninterrupted_run(tmp_path):
-    """Each agent's ring length is part of the checkpoint; the small variant wraps before the stop."""
-    short = dict(buffer_sizes=(20_000, 1_200), total_steps=2000)
+@pytest.mark.parametrize(
+    "variants, column, values",
+    [
+        (dict(buffer_sizes=(20_000, 1_200)), "buffer_size", ["20000", "1200"]),
+        (dict(optimizers=("adam", "amsgrad")), "optimizer", ["adam", "amsgrad"]),
+    ],
+)
+def test_a_run_of_several_variants_split_in_two_is_the_uninterrupted_run(tmp_path, variants, column, values):
+    """Each agent's ring length or optimizer flag is part of the checkpoint; the small ring wraps
+    before the stop."""
+    short = dict(total_steps=2000, **variants)
     whole = run.start(runs.config(tmp_path / "whole", **short), console=QUIET)
     first = run.start(runs.config(tmp_path / "run", **short), console=QUIET, should_stop=lambda c: c == 1)
     assert first.stopped_by == "request" and first.env_steps[-1] == 1500
     second = run.resume(str(tmp_path / "run"), console=QUIET)
     runs.assert_trees_equal(second.carry, whole.carry)
-    assert list(second.carry.buffer.limit) == [20_000, 1_200]
-    assert list(second.carry.buffer.size) == [2000, 1200]  # the small ring is full and has wrapped
+    if "buffer_sizes" in variants:
+        assert list(second.carry.buffer.limit) == [20_000, 1_200]
+        assert list(second.carry.buffer.size) == [2000, 1200]  # the small ring is full and has wrapped
     rows = runs.progress_rows(tmp_path / "run")
     assert rows == runs.progress_rows(whole.run_dir)
-    assert [r["buffer_size"] for r in rows[:2]] == ["20000", "1200"]
+    assert [r[column] for r in rows[:2]] == values
 
 
 def test_a_uniform_checkpoint_holds_no_priorities(reference):
