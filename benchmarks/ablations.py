@@ -333,6 +333,11 @@ def main() -> None:
     shared = None
     if together:
         shared_dir = os.path.join(study_dir, "variants-" + "-".join(map(str, indices)))
+        if os.path.exists(shared_dir):
+            fail(
+                f"{shared_dir} holds an unfinished run of these variants in one program; "
+                "move it away to train them again"
+            )
         shared = shared_config(args.study, [c for _, c in configs.values()], shared_dir)
     try:
         for _, config in configs.values():
@@ -360,6 +365,12 @@ def main() -> None:
         except (run.DivergedError, VariantStopped) as e:
             failed.extend(label for label, _ in configs.values())
             print(f"error: {e}", file=sys.stderr)
+            if isinstance(e, run.DivergedError):  # one agent's divergence stops the whole program
+                print(
+                    "the variants shared one program, so all of them stopped; train them with "
+                    "--separate to let the others finish",
+                    file=sys.stderr,
+                )
     elif jobs == 1:
         for label, config in configs.values():
             try:

@@ -120,6 +120,16 @@ def test_the_buffer_and_optimizer_studies_train_their_variants_in_one_program(
     assert f"trained in one program with {', '.join(labels)}" in summary
 
 
+def test_an_unfinished_shared_program_is_never_overwritten(tmp_path):
+    unfinished = tmp_path / "pendulum-optimizer" / "variants-0-1"
+    unfinished.mkdir(parents=True)
+    (unfinished / "progress.csv").write_text("env_steps,seed\n")
+    again = _ablations("--variants", "0", "1", out=tmp_path)
+    assert again.returncode == 2 and again.stderr.strip().count("\n") == 0
+    assert "unfinished run of these variants in one program" in again.stderr
+    assert [p.name for p in unfinished.iterdir()] == ["progress.csv"]
+
+
 def test_variant_cost_times_each_network_variant(tmp_path):
     script = os.path.join(ROOT, "benchmarks", "variant_cost.py")
     flags = ["--env", "pendulum", "--studies", "optimizer", "--updates", "3", "--out", str(tmp_path)]
