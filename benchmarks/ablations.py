@@ -62,9 +62,8 @@ from sac_jax.plotting import plot_curves, read_curve  # noqa: E402
 from sac_jax.validation import ConfigError, validate  # noqa: E402
 
 VARIANT_FILE = "variant.json"  # written last in a variant's directory: the variant finished
-# Studies whose variants differ only in a field that one program can vary per agent: the field of
-# the progress.csv column that names an agent's variant.
-SHARED_PROGRAM = {"buffer_size": "buffer_size", "optimizer": "optimizer"}
+# Studies whose variants differ only in a field that one program can vary per agent.
+SHARED_PROGRAM = ("buffer_size", "optimizer")
 
 # study -> [(label, {field: value} on TrainConfig, {field: value} on SACConfig)]
 STUDIES: dict[str, list[tuple[str, dict, dict]]] = {
@@ -171,32 +170,26 @@ def shared_config(study: str, configs: list[TrainConfig], run_dir: str) -> Train
     return dataclasses.replace(configs[0], optimizers=names, output_dir=run_dir)
 
 
-def variant_value(study: str, config: TrainConfig) -> str:
-    """How the shared run's progress.csv names the variant of `config` (see SHARED_PROGRAM)."""
-    return str(config.buffer_size if study == "buffer_size" else config.sac.optimizer)
-
-
-def train_together(
-    study: str, shared: TrainConfig, variants: list[tuple[str, TrainConfig]], setting: dict
-) -> list[dict]:
-    """Trains the variants in their one program `shared`, then splits its run into a directory per
-    variant as a run of its own writes it (config.json, progress.csv without the column naming
-    the variant, system.csv) and removes the shared run's directory."""
+def train_together(shared: TrainConfig, variants: list[tuple[str, TrainConfig]], setting: dict) -> list[dict]:
+    """Trains the variants in their one program `shared` (made by `shared_config`, so in their
+    order), then splits its run into a directory per variant as a run of its own writes it
+    (config.json, progress.csv without the column naming the variant, system.csv) and removes the
+    shared run's directory."""
     labels = [label for label, _ in variants]
     wall_s = _train(shared, " + ".join(labels), None)
     with open(os.path.join(shared.output_dir, "progress.csv"), newline="") as f:
         rows = list(csv.DictReader(f))
+    column, values = shared.variants
     results = []
-    for label, config in variants:
+    for (label, config), value in zip(variants, values, strict=True):
         run_dir = config.output_dir
         os.makedirs(run_dir)
         with open(os.path.join(run_dir, "config.json"), "w") as f:
             json.dump(to_dict(config), f, indent=2)
-        column, value = SHARED_PROGRAM[study], variant_value(study, config)
         with open(os.path.join(run_dir, "progress.csv"), "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=[n for n in rows[0] if n != column], extrasaction="ignore")
             writer.writeheader()
-            writer.writerows(r for r in rows if r[column] == value)
+            writer.writerows(r for r in rows if r[column] == str(value))
         shutil.copy(os.path.join(shared.output_dir, "system.csv"), run_dir)
         results.append(_finish(run_dir, label, wall_s, dict(setting, shared_program=labels)))
     shutil.rmtree(shared.output_dir)
@@ -358,7 +351,7 @@ def main() -> None:
                 flush=True,
             )
         try:
-            for row in train_together(args.study, shared, list(configs.values()), setting):
+            for row in train_together(shared, list(configs.values()), setting):
                 print(json.dumps(row), flush=True)
         except ConfigError as e:
             fail(str(e))

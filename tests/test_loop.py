@@ -75,6 +75,20 @@ def test_seeds_vmapped_equal_separate_runs():
     assert not np.allclose(a0[0], a0[1])
 
 
+def _assert_each_variant_equals_its_own_run(carry, metrics, alone_configs):
+    """Agents are variant-major: agent v * num_seeds + s is variant v's seed s, and learns as a
+    run of that variant alone does (to the tolerance of vmapped seeds, above)."""
+    for v, alone in enumerate(alone_configs):
+        t = make_trainer(alone, envs.make("pendulum"))
+        c, m = t.train_chunk(t.prefill(t.init(seed_keys(alone.seed, alone.num_seeds))))
+        for x, y in zip(
+            jax.tree.leaves((c.sac.actor_params, m["critic_loss"])),
+            jax.tree.leaves((carry.sac.actor_params, metrics["critic_loss"])),
+            strict=True,
+        ):
+            np.testing.assert_allclose(x, y[2 * v : 2 * v + 2], rtol=1e-4, atol=1e-6)
+
+
 def test_variants_of_several_buffer_sizes_in_one_program_equal_runs_of_their_own():
     # The report's buffer study in one program: each agent keeps only its variant's newest rows.
     stacked = dataclasses.replace(SMALL, num_seeds=2, seed=3, buffer_sizes=(1000, 300))
@@ -84,20 +98,8 @@ def test_variants_of_several_buffer_sizes_in_one_program_equal_runs_of_their_own
     np.testing.assert_array_equal(carry.buffer.size, [500, 500, 300, 300])
     np.testing.assert_array_equal(carry.buffer.insert_pos, [500, 500, 200, 200])
     assert not np.any(carry.buffer.data.obs[2:, 300:])  # the small variant's rows past its capacity
-    results = []
-    for buffer_size in (1000, 300):
-        alone = dataclasses.replace(SMALL, num_seeds=2, seed=3, buffer_size=buffer_size)
-        t = make_trainer(alone, envs.make("pendulum"))
-        c, m = t.train_chunk(t.prefill(t.init(seed_keys(3, 2))))
-        results.append((c.sac.actor_params, m["critic_loss"]))
-    # Agents are variant-major: agent v * num_seeds + s is variant v's seed s.
-    for v, (params, loss) in enumerate(results):
-        for x, y in zip(
-            jax.tree.leaves((params, loss)),
-            jax.tree.leaves((carry.sac.actor_params, metrics["critic_loss"])),
-            strict=True,
-        ):
-            np.testing.assert_allclose(x, y[2 * v : 2 * v + 2], rtol=1e-4, atol=1e-6)
+    alone = [dataclasses.replace(SMALL, num_seeds=2, seed=3, buffer_size=b) for b in (1000, 300)]
+    _assert_each_variant_equals_its_own_run(carry, metrics, alone)
     # The capacity matters: the two variants' agents of one seed have learnt differently.
     loss = np.asarray(metrics["critic_loss"])
     assert loss[0] != loss[2]
@@ -108,18 +110,11 @@ def test_adam_and_amsgrad_variants_in_one_program_equal_runs_of_their_own():
     trainer = make_trainer(stacked, envs.make("pendulum"))
     carry, metrics = trainer.train_chunk(trainer.prefill(trainer.init(agent_keys(stacked))))
     np.testing.assert_array_equal(carry.sac.critic_opt_state[0].amsgrad, [False, False, True, True])
-    for v, name in enumerate(("adam", "amsgrad")):
-        alone = dataclasses.replace(
-            SMALL, num_seeds=2, seed=3, sac=dataclasses.replace(SMALL.sac, optimizer=name)
-        )
-        t = make_trainer(alone, envs.make("pendulum"))
-        c, m = t.train_chunk(t.prefill(t.init(seed_keys(3, 2))))
-        for x, y in zip(
-            jax.tree.leaves((c.sac.actor_params, m["critic_loss"])),
-            jax.tree.leaves((carry.sac.actor_params, metrics["critic_loss"])),
-            strict=True,
-        ):
-            np.testing.assert_allclose(x, y[2 * v : 2 * v + 2], rtol=1e-4, atol=1e-6)
+    alone = [
+        dataclasses.replace(SMALL, num_seeds=2, seed=3, sac=dataclasses.replace(SMALL.sac, optimizer=name))
+        for name in ("adam", "amsgrad")
+    ]
+    _assert_each_variant_equals_its_own_run(carry, metrics, alone)
     loss = np.asarray(metrics["critic_loss"])
     assert loss[0] != loss[2]  # the optimizer matters
 
