@@ -11,7 +11,8 @@ For the pure update (twin Q, tuned alpha) this reports:
     process runs with, JAX_DEFAULT_MATMUL_PRECISION);
   * kernels per update: the instructions of the compiled scan body that launch work on the device
     (fusions, library calls, copies; not parameters, tuples, bitcasts or constants), and the launch
-    floor kernels x the measured cost of one small dependent kernel (a chain of tiny matmuls).
+    floor: kernels x the measured cost of a near-empty dependent kernel, plus what one iteration of
+    a while loop adds (both measured here; a small matmul kernel's cost is printed beside them).
 Prints a table last and writes JSON to benchmarks/results/.
 """
 
@@ -148,20 +149,47 @@ def matmul_rate(n: int) -> float:
     return 2 * n**3 / seconds
 
 
-def small_kernel_seconds(chain: int, width: int) -> tuple[float, int]:
-    """Seconds per launched kernel in a chain of `chain` dependent tiny matmuls + tanh, and the
-    kernel count of that program (from its HLO)."""
-    w = jax.random.normal(jax.random.PRNGKey(3), (width, width)) / width
+def per_kernel_seconds(step, x, chain: int) -> tuple[float, int]:
+    """Seconds per launched kernel of one program chaining `step` `chain` times, and its kernel
+    count (from its HLO). Each step must depend on the last so that nothing runs concurrently."""
 
-    def chained(x, w):
+    def chained(x):
         for _ in range(chain):
-            x = jnp.tanh(x @ w)
+            x = step(x)
         return x
 
-    x = jnp.ones((8, width))
-    compiled = jax.jit(chained).lower(x, w).compile()
+    compiled = jax.jit(chained).lower(x).compile()
     kernels = sum(launched_ops(computations(compiled.as_text())["ENTRY"]).values())
-    return median_time(compiled, x, w) / kernels, kernels
+    return median_time(compiled, x) / kernels, kernels
+
+
+def near_empty_step(x):
+    """One kernel that does almost nothing: the sum is needed whole before the next step can start,
+    so XLA cannot fuse a step into the next."""
+    return x + jnp.sum(x) * 1e-6
+
+
+def loop_iteration_seconds(iterations: int) -> float:
+    """Seconds per iteration of a `fori_loop` whose body is one near-empty kernel: that kernel plus
+    what the loop itself costs per iteration (on XLA:GPU, reading the condition back to the host)."""
+    run = jax.jit(lambda x: jax.lax.fori_loop(0, iterations, lambda _, x: near_empty_step(x), x))
+    return median_time(run, jnp.ones((8, 128))) / iterations
+
+
+def launch_costs(chain: int) -> dict:
+    """What launching costs on this device, in microseconds: a near-empty kernel, a small float32
+    matmul kernel (8 x 256 x 256 at the process's precision), and a loop iteration around one
+    near-empty kernel."""
+    empty_s, empty_kernels = per_kernel_seconds(near_empty_step, jnp.ones((8, 128)), chain)
+    w = jax.random.normal(jax.random.PRNGKey(3), (256, 256)) / 256
+    matmul_s, _ = per_kernel_seconds(lambda x: jnp.tanh(x @ w), jnp.ones((8, 256)), chain)
+    iteration_s = loop_iteration_seconds(10 * chain)
+    return dict(
+        empty_kernel_us=round(empty_s * 1e6, 3),
+        empty_chain_kernels=empty_kernels,
+        small_matmul_kernel_us=round(matmul_s * 1e6, 3),
+        loop_iteration_us=round(iteration_s * 1e6, 3),
+    )
 
 
 def main() -> None:
@@ -184,26 +212,31 @@ def main() -> None:
         for flat in (False, True)
     ]
     rate = matmul_rate(matmul_n)
-    per_kernel_s, chain_kernels = small_kernel_seconds(chain, 256)
+    launch = launch_costs(chain)
+    loop_overhead_us = max(0.0, launch["loop_iteration_us"] - launch["empty_kernel_us"])
     for row in rows:
         row["compute_floor_us"] = round(row["flops_per_update"] / rate * 1e6, 3)
-        row["launch_floor_us"] = round(row["kernels_per_update"] * per_kernel_s * 1e6, 2)
+        # Every kernel launched back to back at the cost of an empty one, plus one loop iteration.
+        row["launch_floor_us"] = round(
+            row["kernels_per_update"] * launch["empty_kernel_us"] + loop_overhead_us, 2
+        )
     meta = dict(
         device=device_name(),
         commit=commit(),
         jax=jax.__version__,
         matmul_precision=jax.config.jax_default_matmul_precision,
         matmul_tflops=round(rate / 1e12, 2),
-        small_kernel_us=round(per_kernel_s * 1e6, 3),
-        small_kernel_chain=chain_kernels,
+        **launch,
+        xla_flags=os.environ.get("XLA_FLAGS", ""),
         quick=args.quick,
     )
     path = write_rows(args.out, "update_floor", meta, rows, "-quick" if args.quick else "")
 
     print(
         f"\nupdate floor on {meta['device']} (commit {meta['commit']}, jax {meta['jax']}, precision "
-        f"{meta['matmul_precision']}): matmul {meta['matmul_tflops']} TFLOP/s, one small kernel "
-        f"{meta['small_kernel_us']} us; written to {path}"
+        f"{meta['matmul_precision']}): matmul {meta['matmul_tflops']} TFLOP/s; one near-empty kernel "
+        f"{meta['empty_kernel_us']} us, one small matmul kernel {meta['small_matmul_kernel_us']} us, "
+        f"one loop iteration {meta['loop_iteration_us']} us; written to {path}"
     )
     print(
         f"{'optimiser':10} {'updates/s':>10} {'us/update':>10} {'GFLOP':>7} {'compute floor us':>17} "

@@ -1,0 +1,176 @@
+"""Which launch-latency levers move the pure SAC update on this device? One process per variant.
+
+    python benchmarks/update_levers.py                        # every variant
+    python benchmarks/update_levers.py --variants baseline tf32
+    python benchmarks/update_levers.py --quick                # tiny sizes, to check the script on a CPU
+
+XLA reads its flags once per process, so every variant runs in a child process of its own:
+  baseline       the caller's settings (JAX_DEFAULT_MATMUL_PRECISION and XLA_FLAGS as they are)
+  no-graphs      XLA's command buffers (CUDA graphs) off
+  while-graphs   command buffers that also capture while loops and conditionals, so a whole scan
+                 over updates can run as one graph
+  unroll-4       the scan over updates unrolled 4 times (fewer loop iterations, fusion across updates)
+  tf32           matmuls in TensorFloat-32 instead of the caller's precision
+For each: microseconds per update of a scan of `--updates` pure updates (twin Q, tuned alpha, hidden
+256 x 256, Ant's sizes) at batch 256 with one seed, and at batch 512 (Brax's SAC setting) with one
+seed and with 8 seeds vmapped in one program (issue 5's target 3), and the time to compile them.
+Prints a table last and writes JSON to benchmarks/results/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+COMMAND_BUFFERS = "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN"
+VARIANTS = {
+    "baseline": ({}, 1),
+    "no-graphs": ({"XLA_FLAGS": "--xla_gpu_enable_command_buffer="}, 1),
+    "while-graphs": (
+        {"XLA_FLAGS": f"--xla_gpu_enable_command_buffer={COMMAND_BUFFERS},WHILE,CONDITIONAL"},
+        1,
+    ),
+    "unroll-4": ({}, 4),
+    "tf32": ({"JAX_DEFAULT_MATMUL_PRECISION": "tensorfloat32"}, 1),
+}
+# (batch size, seeds) of each measurement
+SHAPES = ((256, 1), (512, 1), (512, 8))
+ROW_PREFIX = "LEVER_ROW "
+
+
+def child_env(overrides: dict) -> dict:
+    env = dict(os.environ)
+    for name, value in overrides.items():
+        if name == "XLA_FLAGS" and env.get("XLA_FLAGS"):
+            value = f"{env['XLA_FLAGS']} {value}"  # the variant's flag last, so it wins
+        env[name] = value
+    return env
+
+
+def measure(batch_size: int, seeds: int, updates: int, unroll: int) -> dict:
+    """Microseconds per update (of all seeds at once) of a compiled scan over `updates` updates."""
+    import jax
+
+    sys.path.insert(0, ROOT)
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from update_floor import median_time, random_batches
+
+    from sac_jax.agent import make_agent
+    from sac_jax.config import SACConfig
+
+    obs_size, action_size = 27, 8  # Ant's
+    agent = make_agent(SACConfig(batch_size=batch_size), obs_size, action_size)
+    keys = jax.random.split(jax.random.PRNGKey(0), seeds)
+    state = jax.vmap(agent.init)(keys)
+    batches = jax.vmap(lambda k: random_batches(k, updates, batch_size, obs_size, action_size))(keys)
+
+    def many(state, batches, key):
+        xs = (batches, jax.random.split(key, updates))
+        return jax.lax.scan(lambda s, x: agent.update(s, *x), state, xs, unroll=unroll)
+
+    start = time.perf_counter()
+    compiled = jax.jit(jax.vmap(many)).lower(state, batches, keys).compile()
+    compile_s = time.perf_counter() - start
+    seconds = median_time(compiled, state, batches, keys)
+    return dict(
+        batch_size=batch_size,
+        seeds=seeds,
+        us_per_update=round(seconds / updates * 1e6, 2),
+        compile_s=round(compile_s, 2),
+    )
+
+
+def run_child(args) -> None:
+    import jax
+
+    for batch_size, seeds in SHAPES:
+        row = measure(batch_size, seeds, args.updates, args.unroll)
+        row.update(
+            device=getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform),
+            precision=jax.config.jax_default_matmul_precision,
+            xla_flags=os.environ.get("XLA_FLAGS", ""),
+        )
+        print(ROW_PREFIX + json.dumps(row), flush=True)
+
+
+def run_variant(name: str, updates: int, timeout_s: int) -> tuple[list[dict], str]:
+    """The variant's rows, and an error line where its process failed (rows measured before the
+    failure are kept)."""
+    overrides, unroll = VARIANTS[name]
+    command = [sys.executable, os.path.abspath(__file__), "--child", "--updates", str(updates)]
+    command += ["--unroll", str(unroll)]
+    try:
+        done = subprocess.run(
+            command, env=child_env(overrides), capture_output=True, text=True, timeout=timeout_s
+        )
+        output, error = done.stdout, "" if done.returncode == 0 else f"exit {done.returncode}"
+        stderr = done.stderr
+    except subprocess.TimeoutExpired as stopped:
+        output = stopped.stdout.decode() if isinstance(stopped.stdout, bytes) else stopped.stdout or ""
+        error, stderr = f"stopped after {timeout_s} s", ""
+    rows = [
+        json.loads(line[len(ROW_PREFIX) :]) for line in output.splitlines() if line.startswith(ROW_PREFIX)
+    ]
+    if error and stderr.strip():
+        error += ": " + stderr.strip().splitlines()[-1][:200]
+    return [dict(variant=name, unroll=unroll, **row) for row in rows], error
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
+    parser.add_argument("--updates", type=int, default=1000, help="updates per timed scan")
+    parser.add_argument("--timeout", type=int, default=240, help="seconds allowed per variant")
+    parser.add_argument("--quick", action="store_true", help="tiny sizes, for a CPU check")
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--unroll", type=int, default=1, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child:
+        run_child(args)
+        return
+    updates = 10 if args.quick else args.updates
+
+    rows, errors = [], {}
+    for name in args.variants:
+        variant_rows, error = run_variant(name, updates, args.timeout)
+        rows += variant_rows
+        if error:
+            errors[name] = error
+        print(
+            f"{name}: {len(variant_rows)} of {len(SHAPES)} measurements{'; ' + error if error else ''}",
+            flush=True,
+        )
+
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from throughput import commit, write_rows
+
+    device = rows[0]["device"] if rows else "unknown"
+    meta = dict(device=device, commit=commit(), updates=updates, quick=args.quick, errors=errors)
+    path = write_rows(args.out, "update_levers", meta, rows, "-quick" if args.quick else "")
+
+    print(f"\nus per update on {device} (commit {meta['commit']}, {updates} updates per scan)")
+    print(f"written to {path}")
+    header = "".join(f"{f'b{b} x{s}':>12}" for b, s in SHAPES)
+    print(f"{'variant':14}{header}{'8 / 1 seeds':>13}{'compile s':>11}")
+    for name in args.variants:
+        by_shape = {(r["batch_size"], r["seeds"]): r for r in rows if r["variant"] == name}
+        cells = "".join(
+            f"{by_shape[shape]['us_per_update']:>12.1f}" if shape in by_shape else f"{'-':>12}"
+            for shape in SHAPES
+        )
+        one, eight = by_shape.get((512, 1)), by_shape.get((512, 8))
+        ratio = f"{eight['us_per_update'] / one['us_per_update']:.2f}x" if one and eight else "-"
+        compile_s = sum(r["compile_s"] for r in by_shape.values())
+        print(f"{name:14}{cells}{ratio:>13}{compile_s:>11.1f}{'  ' + errors[name] if name in errors else ''}")
+
+
+if __name__ == "__main__":
+    main()
