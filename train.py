@@ -2,9 +2,9 @@
 
 `--env` picks the environment and its preset (sac_jax/presets.py); every other flag overrides one
 field of the configuration. `python train.py --env ant --help` lists them with the preset's values.
-`--preset fast` or `--preset classic` applies a setting on top of it (massively parallel, or SAC's
-published one env / one update per step). `python train.py --resume RUN_DIR [--total-steps N]`
-continues a run from its last checkpoint.
+`--preset fast`, `--preset classic` or `--preset classic-parallel` applies a setting on top of it
+(massively parallel; SAC's published one env / one update per step; or that ratio with 128 envs).
+`python train.py --resume RUN_DIR [--total-steps N]` continues a run from its last checkpoint.
 
 Exit status: 0 when the run completes or stops on Ctrl-C/SIGTERM with a checkpoint written; 2 for a
 mistake in the command line or the files it names (one line on stderr, nothing written); 1 when

@@ -2,6 +2,7 @@
 
     python benchmarks/time_to_return.py --env ant --preset fast --target 5000 --budget-s 600
     python benchmarks/time_to_return.py --env halfcheetah --preset classic --target 10000
+    python benchmarks/time_to_return.py --env ant --preset classic-parallel --target 5000 --budget-s 560
     python benchmarks/time_to_return.py --env pendulum --preset pendulum --target -300 --seeds 2  # CPU check
 
 Trains the seeds vmapped in one program (`train.py`'s loop, evaluation after every chunk) and
@@ -9,7 +10,7 @@ stops at the wall-clock budget or at the end of the preset's steps. A seed reach
 the first evaluation whose mean deterministic return is at least `--target`; the time is the run's
 wall time at that row, when the agent had trained that far. With fused evaluation (the locomotion
 presets) that row's episodes end up to a few chunks later: `known_s` is the wall time then, from
-system.csv. Presets: `fast` and `classic` (sac_jax/presets.py), or the env's default
+system.csv. Presets: `fast`, `classic`, `classic-parallel` (sac_jax/presets.py), or the env's default
 (`--preset <env>`). Flags after `--` override fields as in train.py, e.g. `-- --batch-size 4096`.
 Writes the run under benchmarks/results/time_to_return/ (progress.csv, curve.png, config.json; no
 checkpoints kept) and a JSON summary; prints a table last.
@@ -66,7 +67,9 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--env", default="ant")
-    parser.add_argument("--preset", default="fast", help="fast, classic, or an environment's name")
+    parser.add_argument(
+        "--preset", default="fast", help="a setting (fast, classic, classic-parallel) or an env's name"
+    )
     parser.add_argument("--target", type=float, required=True)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--budget-s", type=float, default=600.0, help="wall-clock limit, compile included")

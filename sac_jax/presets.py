@@ -86,6 +86,20 @@ SETTINGS: dict[str, dict] = {
         eval_every=10_000,
         buffer_size=1_000_000,
     ),
+    # SAC's published ratio, one update of batch 256 per env step, with 128 environments stepping at
+    # once (128 updates per batched step): 1M env steps are 7,813 batched steps instead of 1M
+    # sequential ones, so a run fits in minutes on a GPU where the one-env form takes hours.
+    "classic-parallel": dict(
+        num_envs=128,
+        updates_per_step=128,
+        total_steps=1_000_000,
+        start_steps=10_000,
+        learning_starts=10_000,
+        eval_every=50_000,
+        fused_eval=True,
+        buffer_size=1_000_000,
+        sac=dict(batch_size=256),
+    ),
     # Massively parallel collection with large batches, in the spirit of FastSAC/FastTD3: 1,024
     # environments, 8 updates of 4,096 transitions per batched step (each transition is sampled 32
     # times on average), wider LayerNorm critics and observation normalisation. A starting point,
@@ -130,7 +144,7 @@ SETTINGS: dict[str, dict] = {
 
 
 def named(setting: str, env: str) -> TrainConfig:
-    """`preset(env)` with a setting preset ('classic', 'fast') applied, or `preset(setting)` if
+    """`preset(env)` with a setting preset (a key of SETTINGS) applied, or `preset(setting)` if
     `setting` is an environment's name."""
     if setting not in SETTINGS:
         config = preset(setting)

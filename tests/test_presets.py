@@ -20,8 +20,12 @@ def test_settings_apply_on_top_of_the_environment_preset():
     fast = presets.named("fast", "ant")
     assert fast.env == "ant" and fast.num_envs == 1024 and fast.sac.critic_layer_norm
     assert fast.sac.hidden_sizes == (512, 512) and fast.sac.normalize_observations
+    parallel = presets.named("classic-parallel", "ant")
+    # One update of batch 256 per env step, as the classic setting, with the envs stepping at once.
+    assert parallel.updates_per_step / parallel.num_envs == classic.updates_per_step / classic.num_envs
+    assert parallel.num_envs == 128 and parallel.sac.batch_size == 256 and parallel.fused_eval
     assert presets.named("pendulum", "pendulum") == presets.preset("pendulum")
-    for config in (classic, fast, presets.named("classic", "pendulum")):
+    for config in (classic, fast, parallel, presets.named("classic", "pendulum")):
         validate(config)
 
 
