@@ -67,7 +67,12 @@ PENDULUM = ["--env", "pendulum", "--output-dir", "{dir}"]
 # (case id, setup kind, argv, fragments the one line must contain)
 CASES = [
     ("unknown env", "new", ["--env", "antt"], ["--env", "unknown environment 'antt'", "halfcheetah"]),
-    ("unknown preset", "new", [*PENDULUM, "--preset", "fastest"], ["--preset 'fastest'", "classic, classic-parallel, fast"]),
+    (
+        "unknown preset",
+        "new",
+        [*PENDULUM, "--preset", "fastest"],
+        ["--preset 'fastest'", "classic, classic-parallel, fast"],
+    ),
     ("zero envs", "new", [*PENDULUM, "--num-envs", "0"], ["--num-envs", "positive integer"]),
     ("negative total steps", "new", [*PENDULUM, "--total-steps", "-5"], ["--total-steps"]),
     ("zero seeds", "new", [*PENDULUM, "--num-seeds", "0"], ["--num-seeds"]),
