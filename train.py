@@ -106,6 +106,9 @@ def _initialize_distributed() -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
+    from sac_jax.host_memory import limit_malloc_arenas
+
+    limit_malloc_arenas()  # before JAX starts its threads (sac_jax/host_memory.py says why)
     argv = list(sys.argv[1:] if argv is None else argv)
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--env", default="ant")
