@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gzip
 import os
 import re
 import sys
@@ -122,9 +123,15 @@ def scanned_updates(config: SACConfig, obs_size: int, action_size: int, updates:
     return jax.jit(many).lower(state, batches, key).compile(), (agent, state, batches, key)
 
 
-def measure_update(config: SACConfig, obs_size: int, action_size: int, updates: int) -> dict:
+def measure_update(
+    config: SACConfig, obs_size: int, action_size: int, updates: int, hlo_path: str | None = None
+) -> dict:
     compiled, (agent, state, batches, key) = scanned_updates(config, obs_size, action_size, updates)
-    body = while_body_ops(compiled.as_text())
+    hlo = compiled.as_text()
+    if hlo_path:  # the optimised program, to see offline which kernels the device runs
+        with gzip.open(hlo_path, "wt") as f:
+            f.write(hlo)
+    body = while_body_ops(hlo)
     single = jax.jit(agent.update).lower(state, jax.tree.map(lambda x: x[0], batches), key).compile()
     cost = single.cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost
@@ -200,6 +207,7 @@ def main() -> None:
     parser.add_argument("--hidden", type=int, nargs="+", default=[256, 256])
     parser.add_argument("--updates", type=int, default=1000)
     parser.add_argument("--quick", action="store_true", help="small sizes, for a CPU check")
+    parser.add_argument("--hlo", help="also write the default variant's optimised HLO here (gzipped text)")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     args = parser.parse_args()
     obs_size, action_size = 27, 8  # Ant's
@@ -208,7 +216,13 @@ def main() -> None:
 
     base = SACConfig(hidden_sizes=tuple(args.hidden), batch_size=args.batch_size)
     rows = [
-        measure_update(dataclasses.replace(base, flatten_optimizer=flat), obs_size, action_size, updates)
+        measure_update(
+            dataclasses.replace(base, flatten_optimizer=flat),
+            obs_size,
+            action_size,
+            updates,
+            hlo_path=None if flat else args.hlo,
+        )
         for flat in (False, True)
     ]
     rate = matmul_rate(matmul_n)
