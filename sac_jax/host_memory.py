@@ -1,12 +1,12 @@
 """Host memory: keep glibc's malloc from holding on to what each checkpoint frees.
 
-A checkpoint copies the whole carry, replay buffer included, to host memory on one of orbax's
-threads. glibc gives threads arenas of their own (up to 8 per core) and keeps the blocks freed in
-them, so host memory rose checkpoint after checkpoint: by 58 MB over 8 checkpoints on a CPU, and
-by 561 MB from the first to the last of 7 checkpoints on an H200's host (`benchmarks/RESULTS.md`).
-Two arenas stopped it on the CPU.
-`MALLOC_ARENA_MAX` does that for a whole process, but glibc reads it only at start-up; `mallopt`
-sets the same cap from inside, as long as it runs before the threads that would make new arenas.
+A checkpoint copies the whole carry, replay buffer included, to host memory, from several threads.
+glibc gives threads malloc arenas of their own (up to 8 per core) and keeps the blocks freed in
+them, so host memory rose checkpoint after checkpoint: by 71 MB over 8 checkpoints on a CPU, and by
+561 MB from the first to the last of 7 checkpoints on an H200's host (`benchmarks/RESULTS.md`). Two
+arenas stopped it on the CPU. `MALLOC_ARENA_MAX` sets that cap for a whole process, but glibc reads
+it only at start-up; `mallopt` sets it from inside, as long as it runs before the threads that
+would make new arenas.
 """
 
 from __future__ import annotations
