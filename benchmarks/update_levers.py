@@ -6,11 +6,11 @@
 
 XLA reads its flags once per process, so every variant runs in a child process of its own:
   baseline       the caller's settings (JAX_DEFAULT_MATMUL_PRECISION and XLA_FLAGS as they are)
-  no-graphs      XLA's command buffers (CUDA graphs) off
   while-graphs   command buffers that also capture while loops and conditionals, so a whole scan
                  over updates can run as one graph
-  unroll-4       the scan over updates unrolled 4 times (fewer loop iterations, fusion across updates)
   tf32           matmuls in TensorFloat-32 instead of the caller's precision
+  unroll-4       the scan over updates unrolled 4 times (fewer loop iterations, fusion across updates)
+  no-graphs      XLA's command buffers (CUDA graphs) off: what the default ones already save
 For each: microseconds per update of a scan of `--updates` pure updates (twin Q, tuned alpha, hidden
 256 x 256, Ant's sizes) at batch 256 with one seed, and at batch 512 (Brax's SAC setting) with one
 seed and with 8 seeds vmapped in one program (issue 5's target 3), and the time to compile them.
@@ -28,15 +28,16 @@ import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 COMMAND_BUFFERS = "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN"
+# In the order they run: the likeliest to matter first, so that a job cut short still answers them.
 VARIANTS = {
     "baseline": ({}, 1),
-    "no-graphs": ({"XLA_FLAGS": "--xla_gpu_enable_command_buffer="}, 1),
     "while-graphs": (
         {"XLA_FLAGS": f"--xla_gpu_enable_command_buffer={COMMAND_BUFFERS},WHILE,CONDITIONAL"},
         1,
     ),
-    "unroll-4": ({}, 4),
     "tf32": ({"JAX_DEFAULT_MATMUL_PRECISION": "tensorfloat32"}, 1),
+    "unroll-4": ({}, 4),
+    "no-graphs": ({"XLA_FLAGS": "--xla_gpu_enable_command_buffer="}, 1),
 }
 # (batch size, seeds) of each measurement
 SHAPES = ((256, 1), (512, 1), (512, 8))
