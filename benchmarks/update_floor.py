@@ -178,7 +178,8 @@ def near_empty_step(x):
 
 def loop_iteration_seconds(iterations: int) -> float:
     """Seconds per iteration of a `fori_loop` whose body is one near-empty kernel: that kernel plus
-    what the loop itself costs per iteration (on XLA:GPU, possibly a read of the condition by the host)."""
+    what the loop itself costs per iteration (on XLA:GPU, possibly a read of the condition by the host).
+    XLA may unroll a loop this small, and then the figure is close to the kernel's alone."""
     run = jax.jit(lambda x: jax.lax.fori_loop(0, iterations, lambda _, x: near_empty_step(x), x))
     return median_time(run, jnp.ones((8, 128))) / iterations
 
