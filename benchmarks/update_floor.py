@@ -108,18 +108,30 @@ def random_batches(key, updates: int, batch_size: int, obs_size: int, action_siz
     )
 
 
-def scanned_updates(config: SACConfig, obs_size: int, action_size: int, updates: int):
-    """The compiled `lax.scan` of `updates` pure updates on random batches, and its arguments."""
+def scanned_updates(
+    config: SACConfig,
+    obs_size: int,
+    action_size: int,
+    updates: int,
+    seeds: int | None = None,
+    unroll: int = 1,
+):
+    """The compiled `lax.scan` of `updates` pure updates on random batches, and its arguments;
+    with `seeds`, that many agents vmapped in one program (each argument gains a leading axis)."""
     agent = make_agent(config, obs_size, action_size)
-    key = jax.random.PRNGKey(0)
-    state = agent.init(key)
-    batches = random_batches(key, updates, config.batch_size, obs_size, action_size)
 
     def many(state, batches, key):
-        return jax.lax.scan(
-            lambda s, xs: agent.update(s, *xs), state, (batches, jax.random.split(key, updates))
-        )
+        xs = (batches, jax.random.split(key, updates))
+        return jax.lax.scan(lambda s, x: agent.update(s, *x), state, xs, unroll=unroll)
 
+    def inputs(key):
+        return agent.init(key), random_batches(key, updates, config.batch_size, obs_size, action_size), key
+
+    if seeds is None:
+        state, batches, key = inputs(jax.random.PRNGKey(0))
+    else:
+        state, batches, key = jax.vmap(inputs)(jax.random.split(jax.random.PRNGKey(0), seeds))
+        many = jax.vmap(many)
     return jax.jit(many).lower(state, batches, key).compile(), (agent, state, batches, key)
 
 

@@ -13,7 +13,8 @@ XLA reads its flags once per process, so every variant runs in a child process o
   no-graphs      XLA's command buffers (CUDA graphs) off: what the default ones already save
 For each: microseconds per update of a scan of `--updates` pure updates (twin Q, tuned alpha, hidden
 256 x 256, Ant's sizes) at batch 256 with one seed, and at batch 512 (Brax's SAC setting) with one
-seed and with 8 seeds vmapped in one program (issue 5's target 3), and the time to compile them.
+seed and with 8 seeds vmapped in one program (issue 5's target 3), and the time to set them up
+(initial states, random batches) and compile them.
 Prints a table last and writes JSON to benchmarks/results/.
 """
 
@@ -55,34 +56,21 @@ def child_env(overrides: dict) -> dict:
 
 def measure(batch_size: int, seeds: int, updates: int, unroll: int) -> dict:
     """Microseconds per update (of all seeds at once) of a compiled scan over `updates` updates."""
-    import jax
-
     sys.path.insert(0, ROOT)
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from update_floor import median_time, random_batches
+    from update_floor import median_time, scanned_updates
 
-    from sac_jax.agent import make_agent
     from sac_jax.config import SACConfig
 
-    obs_size, action_size = 27, 8  # Ant's
-    agent = make_agent(SACConfig(batch_size=batch_size), obs_size, action_size)
-    keys = jax.random.split(jax.random.PRNGKey(0), seeds)
-    state = jax.vmap(agent.init)(keys)
-    batches = jax.vmap(lambda k: random_batches(k, updates, batch_size, obs_size, action_size))(keys)
-
-    def many(state, batches, key):
-        xs = (batches, jax.random.split(key, updates))
-        return jax.lax.scan(lambda s, x: agent.update(s, *x), state, xs, unroll=unroll)
-
     start = time.perf_counter()
-    compiled = jax.jit(jax.vmap(many)).lower(state, batches, keys).compile()
-    compile_s = time.perf_counter() - start
-    seconds = median_time(compiled, state, batches, keys)
+    compiled, (_, *args) = scanned_updates(SACConfig(batch_size=batch_size), 27, 8, updates, seeds, unroll)
+    setup_s = time.perf_counter() - start
+    seconds = median_time(compiled, *args)
     return dict(
         batch_size=batch_size,
         seeds=seeds,
         us_per_update=round(seconds / updates * 1e6, 2),
-        compile_s=round(compile_s, 2),
+        setup_and_compile_s=round(setup_s, 2),
     )
 
 
@@ -160,7 +148,7 @@ def main() -> None:
     print(f"\nus per update on {device} (commit {meta['commit']}, {updates} updates per scan)")
     print(f"written to {path}")
     header = "".join(f"{f'b{b} x{s}':>12}" for b, s in SHAPES)
-    print(f"{'variant':14}{header}{'8 / 1 seeds':>13}{'compile s':>11}")
+    print(f"{'variant':14}{header}{'8 / 1 seeds':>13}{'set-up+compile s':>18}")
     for name in args.variants:
         by_shape = {(r["batch_size"], r["seeds"]): r for r in rows if r["variant"] == name}
         cells = "".join(
@@ -169,8 +157,8 @@ def main() -> None:
         )
         one, eight = by_shape.get((512, 1)), by_shape.get((512, 8))
         ratio = f"{eight['us_per_update'] / one['us_per_update']:.2f}x" if one and eight else "-"
-        compile_s = sum(r["compile_s"] for r in by_shape.values())
-        print(f"{name:14}{cells}{ratio:>13}{compile_s:>11.1f}{'  ' + errors[name] if name in errors else ''}")
+        setup_s = sum(r["setup_and_compile_s"] for r in by_shape.values())
+        print(f"{name:14}{cells}{ratio:>13}{setup_s:>18.1f}{'  ' + errors[name] if name in errors else ''}")
 
 
 if __name__ == "__main__":

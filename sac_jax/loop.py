@@ -432,10 +432,12 @@ def make_trainer(
     )
     # Each agent's ring length, or its optimizer, when variants of several share the program.
     ring_lengths = amsgrad = None
-    if config.buffer_sizes:
-        ring_lengths = np.repeat(np.asarray(config.buffer_sizes, np.int32), config.num_seeds)
-    if config.optimizers:
-        amsgrad = np.repeat(np.asarray([o == "amsgrad" for o in config.optimizers]), config.num_seeds)
+    if config.variants:
+        field, values = config.agent_variants()
+        if field == "buffer_size":
+            ring_lengths = np.asarray(values, np.int32)
+        else:
+            amsgrad = np.asarray([v == "amsgrad" for v in values])
 
     def init(keys: jax.Array) -> Carry:
         return jax.vmap(init_one)(keys, ring_lengths, amsgrad)

@@ -15,16 +15,16 @@ def read_curve(progress_csv: str, variant: tuple[str, object] | None = None) -> 
     agents in the order of its rows; `variant` (field, value) keeps only that variant's agents (a
     run of several variants in one program, whose rows name theirs in a column of that field)."""
     field, value = variant if variant else (None, None)
-    by_seed: dict[tuple[str, ...], dict[int, float]] = defaultdict(dict)
+    by_agent: dict[tuple[str, ...], dict[int, float]] = defaultdict(dict)
     with open(progress_csv, newline="") as f:
         for row in csv.DictReader(f):
             agent = (row["seed"], *(row.get(name, "") for name in VARIANT_FIELDS))
             if field is not None and row[field] != str(value):
                 continue
-            by_seed[agent][int(row["env_steps"])] = float(row["eval_return_mean"])
-    steps = sorted(set.intersection(*(set(v) for v in by_seed.values()))) if by_seed else []
-    returns = np.array([[curve[s] for s in steps] for curve in by_seed.values()])
-    return np.asarray(steps), returns.reshape(len(by_seed), len(steps))
+            by_agent[agent][int(row["env_steps"])] = float(row["eval_return_mean"])
+    steps = sorted(set.intersection(*(set(v) for v in by_agent.values()))) if by_agent else []
+    returns = np.array([[curve[s] for s in steps] for curve in by_agent.values()])
+    return np.asarray(steps), returns.reshape(len(by_agent), len(steps))
 
 
 def plot_curves(runs: list[tuple], out_paths: str | list[str], title: str = "") -> list[dict]:
