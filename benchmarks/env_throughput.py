@@ -6,8 +6,8 @@ with Brax's MJX Ant beside the project's Ant in the same process.
 
 Each measurement compiles a `lax.scan` of 100 auto-resetting steps with random actions in [-1, 1]
 (rescaled to the control range), runs it once to warm up, then times 3 runs. Prints a table last and
-adds its rows to one JSON file per card under benchmarks/results/ (a later run of the same task,
-batch and options replaces that row).
+adds each row, as soon as it is measured, to one JSON file per card under benchmarks/results/ (a later
+run of the same task, batch and options replaces that row).
 """
 
 from __future__ import annotations
@@ -122,14 +122,15 @@ def main() -> None:
     args = parser.parse_args()
     options = dict(item.split("=", 1) for item in args.option)
     device = getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform)
+    os.makedirs(args.out, exist_ok=True)
+    path = os.path.join(args.out, f"env_throughput-{device.replace(' ', '_')}.json")
     rows = []
     for task in args.tasks:
         for batch in args.batches:
             rows.append(measure(task, batch, args.steps, options=options))
             print(json.dumps(rows[-1]), flush=True)
-    os.makedirs(args.out, exist_ok=True)
-    path = os.path.join(args.out, f"env_throughput-{device.replace(' ', '_')}.json")
-    merged = merge_rows(path, device, rows)
+            # Saved row by row: a run stopped at a time limit keeps what it measured.
+            merged = merge_rows(path, device, rows[-1:])
     print(f"\nenv steps/s on {device} (jax {jax.__version__}); {len(merged)} rows in {path}, this run's:")
     print(f"{'task':26} {'options':28} {'batch':>7} {'env steps/s':>14} {'compile s':>10}")
     for row in rows:
