@@ -83,15 +83,18 @@ def measure(task: str, batch: int, steps: int = 100, repeats: int = 3, options: 
         median_s=round(median, 4),
         env_steps_per_s=round(batch * steps / median, 1),
         options=options or {},
+        # XLA's flags change the compiled step (e.g. command buffers), so a row is keyed on them too.
+        xla_flags=os.environ.get("XLA_FLAGS", ""),
     )
 
 
 def merge_rows(path: str, device: str, rows: list[dict]) -> list[dict]:
-    """Writes `rows` into the card's JSON file, replacing earlier rows of the same task, batch and
-    options, so that several invocations (one per variant, as on a time-limited machine) add up."""
+    """Writes `rows` into the card's JSON file, replacing earlier rows of the same task, batch,
+    options and XLA flags, so that several invocations (one per variant, as on a time-limited
+    machine) add up."""
 
     def key(row):
-        return row["task"], row["batch"], json.dumps(row["options"], sort_keys=True)
+        return row["task"], row["batch"], json.dumps(row["options"], sort_keys=True), row.get("xla_flags", "")
 
     kept = []
     if os.path.exists(path):
@@ -136,6 +139,7 @@ def main() -> None:
     for row in rows:
         rate, compile_s = row["env_steps_per_s"], row["compile_and_first_s"]
         opts = ",".join(f"{k}={v}" for k, v in row["options"].items()) or "-"
+        opts += " +XLA_FLAGS" if row["xla_flags"] else ""
         print(f"{row['task']:26} {opts:28} {row['batch']:>7} {rate:>14,.0f} {compile_s:>10}")
 
 

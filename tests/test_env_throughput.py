@@ -23,3 +23,12 @@ def test_rows_of_later_runs_add_up_and_replace_the_same_measurement(tmp_path):
     rates = {(r["task"], r["batch"], json.dumps(r["options"])): r["env_steps_per_s"] for r in merged}
     expected = {("ant", 1024, "{}"): 2.0, ("ant", 32, '{"iterations": "4"}'): 3.0, ("ant", 32, "{}"): 5.0}
     assert rates == expected
+
+
+def test_a_row_under_other_xla_flags_is_kept_beside_the_default_one(tmp_path):
+    path = str(tmp_path / "env_throughput-card.json")
+    merge_rows(path, "card", [row("ant", 1024, 1.0)])
+    merged = merge_rows(path, "card", [dict(row("ant", 1024, 2.0), xla_flags="--xla_gpu_x=1")])
+    assert sorted(r["env_steps_per_s"] for r in merged) == [1.0, 2.0]
+    merged = merge_rows(path, "card", [dict(row("ant", 1024, 3.0), xla_flags="--xla_gpu_x=1")])
+    assert sorted(r["env_steps_per_s"] for r in merged) == [1.0, 3.0]
