@@ -1,7 +1,8 @@
 """Wrappers that turn a Brax-style environment into what the training loop needs.
 
 Composition used by `sac_jax`: AutoReset(TimeFeature?(TimeLimit(ActionRescale(env)))).
-All are pure and act on one unbatched environment; the caller vmaps.
+All are pure and act on one unbatched environment; the caller vmaps (or, for a batch of envs,
+calls AutoReset.step_batch, which skips the resets where no episode ended).
 """
 
 from __future__ import annotations
@@ -115,26 +116,65 @@ class AutoReset(Wrapper):
 
     def step(self, state: State, action: jax.Array) -> State:
         key, reset_key = jax.random.split(state.info["reset_key"])
-        inner = state.replace(info={k: v for k, v in state.info.items() if k not in _OWN_KEYS})
-        stepped = self.env.step(inner, action)
-        fresh = self.env.reset(reset_key)
-        done = stepped.done.astype(bool)
+        stepped = self.env.step(_inner(state), action)
+        merged = _start_next_episodes(stepped, self.env.reset(reset_key))
+        return _with_own_keys(merged, key, stepped.obs)
 
-        def pick(fresh_leaf, stepped_leaf):
-            cond = jnp.reshape(done, done.shape + (1,) * (stepped_leaf.ndim - done.ndim))
-            return jnp.where(cond, fresh_leaf, stepped_leaf)
+    def step_batch(self, state: State, action: jax.Array, axis_names: tuple[str, ...] = ()) -> State:
+        """`jax.vmap(self.step)` over a batch of envs (leading axis), with the batch's resets
+        computed only in steps where some episode ended.
 
-        info = dict(stepped.info)
-        for name, value in stepped.info.items():
-            if name != "truncation" and name in fresh.info:
-                info[name] = jax.tree.map(pick, fresh.info[name], value)
-        info["reset_key"] = key
-        info["terminal_obs"] = stepped.obs
-        return stepped.replace(
-            pipeline_state=jax.tree.map(pick, fresh.pipeline_state, stepped.pipeline_state),
-            obs=pick(fresh.obs, stepped.obs),
-            info=info,
-        )
+        Under vmap a per-env branch computes both of its sides, so `step` pays a full reset (an MJX
+        forward pass) at every step; here the resets sit behind one `lax.cond` on "any episode
+        ended", and a step with none skips them. The values are those of `jax.vmap(self.step)`.
+        `axis_names`: named vmap axes the batch is itself mapped over (e.g. seeds); the condition
+        is taken over them too (a scalar `pmax`), since a condition that varies along a vmapped
+        axis would turn the cond back into a select of both sides.
+        """
+        keys = jax.vmap(jax.random.split)(state.info["reset_key"])
+        key, reset_key = keys[:, 0], keys[:, 1]
+        stepped = jax.vmap(self.env.step)(_inner(state), action)
+        any_done = jnp.any(stepped.done != 0).astype(jnp.int32)
+        for name in axis_names:
+            any_done = jax.lax.pmax(any_done, name)
+
+        def with_resets(stepped: State) -> State:
+            return jax.vmap(_start_next_episodes)(stepped, jax.vmap(self.env.reset)(reset_key))
+
+        merged = jax.lax.cond(any_done > 0, with_resets, lambda stepped: stepped, stepped)
+        return _with_own_keys(merged, key, stepped.obs)
+
+
+def _inner(state: State) -> State:
+    """`state` as the wrapped env knows it: without AutoReset's own info entries."""
+    return state.replace(info={k: v for k, v in state.info.items() if k not in _OWN_KEYS})
+
+
+def _start_next_episodes(stepped: State, fresh: State) -> State:
+    """`stepped` where its episode goes on; the fresh episode `fresh` where it ended (done).
+    `reward`, `done` and info["truncation"] stay those of the step taken."""
+    done = stepped.done.astype(bool)
+
+    def pick(fresh_leaf, stepped_leaf):
+        cond = jnp.reshape(done, done.shape + (1,) * (stepped_leaf.ndim - done.ndim))
+        return jnp.where(cond, fresh_leaf, stepped_leaf)
+
+    info = dict(stepped.info)
+    for name, value in stepped.info.items():
+        if name != "truncation" and name in fresh.info:
+            info[name] = jax.tree.map(pick, fresh.info[name], value)
+    return stepped.replace(
+        pipeline_state=jax.tree.map(pick, fresh.pipeline_state, stepped.pipeline_state),
+        obs=pick(fresh.obs, stepped.obs),
+        info=info,
+    )
+
+
+def _with_own_keys(state: State, reset_key: jax.Array, terminal_obs: jax.Array) -> State:
+    info = dict(state.info)
+    info["reset_key"] = reset_key
+    info["terminal_obs"] = terminal_obs
+    return state.replace(info=info)
 
 
 _OWN_KEYS = ("reset_key", "terminal_obs")

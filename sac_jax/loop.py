@@ -37,6 +37,7 @@ from sac_jax.replay import ReplayState, Transition
 from sac_jax.validation import device_count
 
 AXIS = "devices"  # the mesh axis of several devices
+AGENTS = "agents"  # the vmap axis of the agents (seeds, variants) one program trains
 
 
 class Carry(NamedTuple):
@@ -244,9 +245,14 @@ def make_trainer(
         random_action = jax.random.uniform(own(key_random), policy_action.shape, minval=-1.0, maxval=1.0)
         return jnp.where(carry.env_steps < config.start_steps, random_action, policy_action), key
 
+    def step_envs(env_state: State, action: jax.Array) -> State:
+        """One step of a batch of envs; the resets of ended episodes are computed only in steps where
+        one ended in some agent's batch (the agents' vmap axis is named, so the condition is one)."""
+        return train_env.step_batch(env_state, action, axis_names=(AGENTS,))
+
     def collect(carry: Carry) -> Carry:
         action, key = training_actions(carry)
-        return record(carry, key, action, jax.vmap(train_env.step)(carry.env_state, action))
+        return record(carry, key, action, step_envs(carry.env_state, action))
 
     def record(carry: Carry, key: jax.Array, action: jax.Array, env_state: State) -> Carry:
         """The carry after the training envs took `action` and reached `env_state`."""
@@ -350,11 +356,11 @@ def make_trainer(
         flat_evals = jax.tree.map(lambda x: x.reshape(slots * m, *x.shape[2:]), evals.env_state)
         flat_actions = eval_action.reshape(slots * m, action_size)
         if axis:  # data-parallel: one batch would make the replicated episodes device-varying
-            env_state = jax.vmap(train_env.step)(carry.env_state, action)
-            eval_flat = jax.vmap(train_env.step)(flat_evals, flat_actions)
+            env_state = step_envs(carry.env_state, action)
+            eval_flat = step_envs(flat_evals, flat_actions)
         else:
             both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), carry.env_state, flat_evals)
-            stepped = jax.vmap(train_env.step)(both, jnp.concatenate([action, flat_actions]))
+            stepped = step_envs(both, jnp.concatenate([action, flat_actions]))
             env_state = jax.tree.map(lambda x: x[:local_envs], stepped)
             eval_flat = jax.tree.map(lambda x: x[local_envs:], stepped)
         eval_state = jax.tree.map(lambda x: x.reshape(slots, m, *x.shape[1:]), eval_flat)
@@ -442,12 +448,14 @@ def make_trainer(
     def init(keys: jax.Array) -> Carry:
         return jax.vmap(init_one)(keys, ring_lengths, amsgrad)
 
-    prefill = jax.vmap(prefill_one)
+    prefill = jax.vmap(prefill_one, axis_name=AGENTS)
     evaluate = jax.vmap(evaluate_one)
     if fused:  # the control's slot and train flag are the same for every seed
-        train_chunk = jax.vmap(fused_chunk_one, in_axes=(0, ChunkControl(0, None, None, None)))
+        train_chunk = jax.vmap(
+            fused_chunk_one, in_axes=(0, ChunkControl(0, None, None, None)), axis_name=AGENTS
+        )
     else:
-        train_chunk = jax.vmap(train_chunk_one)
+        train_chunk = jax.vmap(train_chunk_one, axis_name=AGENTS)
     if len(devices) == 1:
         return Trainer(
             init=jax.jit(init),

@@ -95,3 +95,38 @@ def test_brax_mjx_environment_steps_with_the_wrappers():
         state = step(state, jnp.ones((2, 1)))
     assert state.obs.shape == (2, env.observation_size)
     assert np.all(np.isfinite(state.obs)) and state.info["terminal_obs"].shape == state.obs.shape
+
+
+def staggered_batch(env, n, key):
+    """n envs whose episodes are at different steps, so that they end at different times."""
+    state = jax.vmap(env.reset)(jax.random.split(key, n))
+    state.info["steps"] = jnp.arange(n, dtype=jnp.int32)
+    return state
+
+
+def test_batched_step_equals_vmapped_step_with_and_without_ended_episodes():
+    env = wrappers.AutoReset(wrappers.TimeLimit(envs.make("pendulum"), 6))
+    n = 4
+    by_vmap = by_batch = staggered_batch(env, n, jax.random.PRNGKey(0))
+    vmapped, batched = jax.jit(jax.vmap(env.step)), jax.jit(env.step_batch)
+    ended = []
+    for t in range(12):
+        action = jnp.sin(jnp.arange(n, dtype=jnp.float32) + t)[:, None]
+        by_vmap, by_batch = vmapped(by_vmap, action), batched(by_batch, action)
+        jax.tree.map(np.testing.assert_array_equal, by_batch, by_vmap)
+        ended.append(bool(jnp.any(by_vmap.done)))
+    assert True in ended and False in ended  # both sides of the cond were taken
+
+
+def test_batched_step_under_a_named_seed_axis_keeps_one_real_cond():
+    env = wrappers.AutoReset(wrappers.TimeLimit(envs.make("pendulum"), 3))
+    seeds, n = 2, 3
+    state = jax.vmap(lambda k: staggered_batch(env, n, k))(jax.random.split(jax.random.PRNGKey(1), seeds))
+    action = jnp.zeros((seeds, n, 1))
+    step = jax.vmap(lambda s, a: env.step_batch(s, a, axis_names=("seed",)), axis_name="seed")
+    jaxpr = str(jax.make_jaxpr(step)(state, action))
+    assert "cond[" in jaxpr  # a condition batched over the seeds would have become a select
+    for _ in range(4):
+        expected = jax.jit(jax.vmap(jax.vmap(env.step)))(state, action)
+        state = jax.jit(step)(state, action)
+        jax.tree.map(np.testing.assert_array_equal, state, expected)
