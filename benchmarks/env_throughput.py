@@ -3,11 +3,17 @@ with Brax's MJX Ant beside the project's Ant in the same process.
 
     python benchmarks/env_throughput.py                       # every task, every batch size
     python benchmarks/env_throughput.py --tasks ant brax-ant --batches 1024
+    python benchmarks/env_throughput.py --tasks ant --resets ended every   # what a reset costs
 
 Each measurement compiles a `lax.scan` of 100 auto-resetting steps with random actions in [-1, 1]
 (rescaled to the control range), runs it once to warm up, then times 3 runs. Prints a table last and
 adds each row, as soon as it is measured, to one JSON file per card under benchmarks/results/ (a later
-run of the same task, batch and options replaces that row).
+run of the same task, batch, options, resets and XLA flags replaces that row).
+
+`--resets ended` (the default) steps the batch as the training loop does, computing resets only in
+steps where some episode ended; `every` computes one for every env at every step. All envs start
+together, so in a short scan hardly any step sees an episode end: "ended" times the step without
+resets, "every" the step with them, and their difference is what a reset costs.
 """
 
 from __future__ import annotations
@@ -50,15 +56,26 @@ def with_options(env, options: dict[str, float]):
     return env
 
 
-def measure(task: str, batch: int, steps: int = 100, repeats: int = 3, options: dict | None = None) -> dict:
+def measure(
+    task: str,
+    batch: int,
+    steps: int = 100,
+    repeats: int = 3,
+    options: dict | None = None,
+    resets: str = "ended",
+) -> dict:
+    """One row: `resets` "ended" steps the batch as the training loop does (AutoReset.step_batch:
+    resets computed only in steps where an episode ended), "every" with `vmap(step)`, which
+    computes a reset for every env at every step."""
     base = with_options(envs.make(task), options or {})
     env = wrappers.AutoReset(wrappers.TimeLimit(wrappers.ActionRescale(base), 1000))
+    step = env.step_batch if resets == "ended" else jax.vmap(env.step)
 
     @jax.jit
     def rollout(state, key):
         def body(state, key):
             action = jax.random.uniform(key, (batch, env.action_size), minval=-1.0, maxval=1.0)
-            return jax.vmap(env.step)(state, action), None
+            return step(state, action), None
 
         state, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
         return state
@@ -83,6 +100,7 @@ def measure(task: str, batch: int, steps: int = 100, repeats: int = 3, options: 
         median_s=round(median, 4),
         env_steps_per_s=round(batch * steps / median, 1),
         options=options or {},
+        resets=resets,
         # XLA's flags change the compiled step (e.g. command buffers), so a row is keyed on them too.
         xla_flags=os.environ.get("XLA_FLAGS", ""),
     )
@@ -90,11 +108,13 @@ def measure(task: str, batch: int, steps: int = 100, repeats: int = 3, options: 
 
 def merge_rows(path: str, device: str, rows: list[dict]) -> list[dict]:
     """Writes `rows` into the card's JSON file, replacing earlier rows of the same task, batch,
-    options and XLA flags, so that several invocations (one per variant, as on a time-limited
-    machine) add up."""
+    options, way of resetting and XLA flags, so that several invocations (one per variant, as on a
+    time-limited machine) add up."""
 
     def key(row):
-        return row["task"], row["batch"], json.dumps(row["options"], sort_keys=True), row.get("xla_flags", "")
+        options = json.dumps(row["options"], sort_keys=True)
+        # Rows from before the `resets` field were measured with a reset at every step.
+        return row["task"], row["batch"], options, row.get("resets", "every"), row.get("xla_flags", "")
 
     kept = []
     if os.path.exists(path):
@@ -121,6 +141,14 @@ def main() -> None:
         metavar="NAME=VALUE",
         help="MuJoCo solver options for the project's tasks, e.g. tolerance=1e-6 iterations=10",
     )
+    parser.add_argument(
+        "--resets",
+        nargs="*",
+        choices=["ended", "every"],
+        default=["ended"],
+        help="ended: resets only in steps where an episode ended, as the training loop steps; "
+        "every: a reset computed for every env at every step (jax.vmap of AutoReset.step)",
+    )
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     args = parser.parse_args()
     options = dict(item.split("=", 1) for item in args.option)
@@ -130,17 +158,20 @@ def main() -> None:
     rows = []
     for task in args.tasks:
         for batch in args.batches:
-            rows.append(measure(task, batch, args.steps, options=options))
-            print(json.dumps(rows[-1]), flush=True)
-            # Saved row by row: a run stopped at a time limit keeps what it measured.
-            merged = merge_rows(path, device, rows[-1:])
+            for resets in args.resets:
+                rows.append(measure(task, batch, args.steps, options=options, resets=resets))
+                print(json.dumps(rows[-1]), flush=True)
+                # Saved row by row: a run stopped at a time limit keeps what it measured.
+                merged = merge_rows(path, device, rows[-1:])
     print(f"\nenv steps/s on {device} (jax {jax.__version__}); {len(merged)} rows in {path}, this run's:")
-    print(f"{'task':26} {'options':28} {'batch':>7} {'env steps/s':>14} {'compile s':>10}")
+    print(f"{'task':26} {'options':28} {'resets':>7} {'batch':>7} {'env steps/s':>14} {'compile s':>10}")
     for row in rows:
         rate, compile_s = row["env_steps_per_s"], row["compile_and_first_s"]
         opts = ",".join(f"{k}={v}" for k, v in row["options"].items()) or "-"
         opts += " +XLA_FLAGS" if row["xla_flags"] else ""
-        print(f"{row['task']:26} {opts:28} {row['batch']:>7} {rate:>14,.0f} {compile_s:>10}")
+        print(
+            f"{row['task']:26} {opts:28} {row['resets']:>7} {row['batch']:>7} {rate:>14,.0f} {compile_s:>10}"
+        )
 
 
 if __name__ == "__main__":

@@ -32,3 +32,12 @@ def test_a_row_under_other_xla_flags_is_kept_beside_the_default_one(tmp_path):
     assert sorted(r["env_steps_per_s"] for r in merged) == [1.0, 2.0]
     merged = merge_rows(path, "card", [dict(row("ant", 1024, 3.0), xla_flags="--xla_gpu_x=1")])
     assert sorted(r["env_steps_per_s"] for r in merged) == [1.0, 3.0]
+
+
+def test_rows_from_before_the_resets_field_count_as_resetting_every_step(tmp_path):
+    path = str(tmp_path / "env_throughput-card.json")
+    merge_rows(path, "card", [row("ant", 1024, 1.0)])  # an old row: no "resets"
+    merged = merge_rows(path, "card", [dict(row("ant", 1024, 2.0), resets="ended")])
+    assert sorted(r["env_steps_per_s"] for r in merged) == [1.0, 2.0]
+    merged = merge_rows(path, "card", [dict(row("ant", 1024, 3.0), resets="every")])
+    assert sorted(r["env_steps_per_s"] for r in merged) == [2.0, 3.0]
