@@ -247,8 +247,11 @@ def make_trainer(
 
     def step_envs(env_state: State, action: jax.Array) -> State:
         """One step of a batch of envs; the resets of ended episodes are computed only in steps where
-        one ended in some agent's batch (the agents' vmap axis is named, so the condition is one)."""
-        return train_env.step_batch(env_state, action, axis_names=(AGENTS,))
+        one ended in some agent's batch (the agents' vmap axis is named, so the condition is one).
+        Data-parallel, a collective over the vmap axis inside shard_map fails in JAX's `pvary`
+        (jax 0.10.2: it keeps only mesh axes), so there the condition stays per agent: a select,
+        computing the resets at every step as before."""
+        return train_env.step_batch(env_state, action, axis_names=() if axis else (AGENTS,))
 
     def collect(carry: Carry) -> Carry:
         action, key = training_actions(carry)
