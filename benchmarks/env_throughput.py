@@ -11,9 +11,10 @@ adds each row, as soon as it is measured, to one JSON file per card under benchm
 run of the same task, batch, options, resets and XLA flags replaces that row).
 
 `--resets ended` (the default) steps the batch as the training loop does, computing resets only in
-steps where some episode ended; `every` computes one for every env at every step. All envs start
-together, so in a short scan hardly any step sees an episode end: "ended" times the step without
-resets, "every" the step with them, and their difference is what a reset costs.
+steps where some episode ended; `every` computes one for every env at every step. Under random
+actions the Ants end episodes often (on the CPU, at 128 envs, some episode ended in 63-68% of the
+project Ant's steps and 91-97% of Brax's Ant's), so "ended" pays for the resets in those steps too;
+HalfCheetah's episodes end only at the time limit, so there "ended" times the step without resets.
 """
 
 from __future__ import annotations
