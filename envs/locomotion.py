@@ -4,13 +4,19 @@ Each reproduces its Gymnasium v5 definition with the default options: model file
 observation layout, reward terms and weights, healthy ranges and termination, reset noise. The
 1,000-step time limit is applied by `envs.wrappers.TimeLimit` (the training loop's episode_length).
 
-Known differences from MuJoCo's C engine, measured in tests/test_gym_parity.py:
+Known differences from MuJoCo's C engine (mujoco and mujoco-mjx 4.1.0), measured in
+tests/test_gym_parity.py and benchmarks/parity_sweep.py:
 - Ant, Humanoid: MJX's plane-capsule contact frame is replaced by C's (`envs.mjx_contacts`); with it
-  the first step's accelerations agree with C to ~1e-13 in float64. MJX's RK4 integrator still
-  differs from C's for free joints by ~1e-6 per physics step in the root quaternion (seen with all
-  constraints disabled too), which contact-rich chaos amplifies within tens of steps; these tasks
-  are therefore also checked statistically.
-- Humanoid: the XML asks for the PGS solver, which MJX does not have; Newton is used instead.
+  the first step's accelerations agree with C to ~1e-13 in float64.
+- RK4 with free joints (Ant, Humanoid): mujoco-mjx 4.1.0 integrates the root orientation as MuJoCo C
+  does (a Runge-Kutta-Munthe-Kaas correction of each stage's angular velocity). mujoco-mjx 3.17.0
+  did not, which left ~1e-6 per physics step in the root quaternion; Ant's contacts amplified that to
+  observation errors of order 1 within about ten steps. With 4.1.0 Ant follows C to 1e-9 over 50
+  steps, which is why the project requires it.
+- Humanoid: the XML asks for the PGS solver, which MJX does not have; Newton is used instead. With
+  Newton in C as well, one more difference remains, its cause not found: when a foot (a sphere)
+  touches the pelvis (a capsule), MJX's contact point and normal agree with C's to rounding in some
+  physics steps and differ by up to ~4e-5 in others, which moves accelerations by ~5e-2 in that step.
 """
 
 from __future__ import annotations

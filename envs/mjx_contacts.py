@@ -3,11 +3,12 @@
 Plane-capsule contacts: both engines return one contact per capsule end, with the plane normal as the
 first axis of the contact frame and the capsule axis, projected onto the plane, as the second. MuJoCo
 C (`mjc_PlaneCapsule` + `mju_makeFrame`) falls back to a default tangent only when the *unprojected*
-axis is degenerate, so it always uses the projected capsule axis; MJX 3.17 falls back to (0, 1, 0) or
-(0, 0, 1) whenever the *projected* axis is shorter than 0.5, i.e. whenever the capsule is tilted more
-than 60 degrees from the plane. With the pyramidal friction cone (MuJoCo's default) the friction
-pyramid's orientation changes the contact forces, so steep legs (Ant's ankles, Humanoid's shins) get
-different dynamics in MJX than in C. `install()` swaps in a plane-capsule routine with C's rule.
+axis is degenerate, so it always uses the projected capsule axis; MJX (3.17 and 4.1) falls back to
+(0, 1, 0) or (0, 0, 1) whenever the *projected* axis is shorter than 0.5, i.e. whenever the capsule
+is tilted more than 60 degrees from the plane. With the pyramidal friction cone (MuJoCo's default)
+the friction pyramid's orientation changes the contact forces, so steep legs (Ant's ankles,
+Humanoid's shins) get different dynamics in MJX than in C. `install()` swaps in a plane-capsule
+routine with C's rule.
 
 This uses MJX's private collision table (`mujoco.mjx._src.collision_driver`), replaced process-wide;
 it is installed by the project's MJX environments and leaves every other geometry pair untouched.

@@ -5,6 +5,17 @@
 Run as a subprocess by tests/test_gym_parity.py so that float64 stays out of the other tests. Start
 states: Gymnasium resets with different seeds, and states a few steps before a termination found by
 a random rollout (for tasks that terminate). Actions: uniform over the action space, shared.
+
+Three comparisons per start state, all along Gymnasium's own trajectory:
+- synced: at every step the project's env starts from Gymnasium's exact state (its whole MjData,
+  moved to MJX, solver warm start included) and takes that one step. This checks the task's
+  definition (physics, observation, reward, termination) with no accumulated error, so its
+  tolerances can be tight.
+- free: the project's env runs on from the start state on its own. Rounding differences between the
+  engines grow along the trajectory, as far as the dynamics amplify them.
+- nudged: Gymnasium against itself, started 1e-12 apart in qpos. It measures how far the dynamics
+  alone amplify a rounding-sized difference over the same steps: the scale against which the free
+  run's error is read.
 """
 
 from __future__ import annotations
@@ -29,6 +40,14 @@ GYM_IDS = {
 }
 
 
+# How far apart the nudged Gymnasium run starts, in every qpos entry.
+NUDGE = 1e-12
+
+
+def max_abs(a, b) -> float:
+    return float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
+
+
 def near_termination_states(gym_env, rng, before: int, tries: int = 20):
     """(qpos, qvel) `before` steps ahead of a termination under random actions, if one occurs."""
     for attempt in range(tries):
@@ -46,16 +65,37 @@ def near_termination_states(gym_env, rng, before: int, tries: int = 20):
     return None
 
 
-def compare(task: str, starts: int, steps: int, seed: int) -> dict:
+def gymnasium_env(task: str, solver=None):
+    """Gymnasium's env for `task`, its constraint solver replaced by `solver` if one is given."""
     import gymnasium as gym
+
+    gym_env = gym.make(GYM_IDS[task]).unwrapped
+    if solver is not None:
+        gym_env.model.opt.solver = solver
+    return gym_env
+
+
+def compare(task: str, starts: int, steps: int, seed: int, project_solver: bool = False) -> dict:
+    """With `project_solver`, Gymnasium's C model uses the project's solver (Humanoid: Newton, not
+    PGS), so that what is compared is the task's definition, not the two solvers' answers."""
     import jax
     import mujoco
+    from mujoco import mjx
 
     import envs
 
     env = envs.make(task)
-    gym_env = gym.make(GYM_IDS[task]).unwrapped
+    solver = env.mj_model.opt.solver if project_solver else None
+    gym_env = gymnasium_env(task, solver)
     reset_to, step = jax.jit(env.reset_to), jax.jit(env.step)
+
+    def synced_state(gym_data):
+        # All of Gymnasium's data, not only qpos and qvel: the kinematics it holds after a step are
+        # those of the step's last physics step (rewards read them as the "before" positions), and
+        # its solver's warm start is the last acceleration.
+        state = reset_to(gym_data.qpos.copy(), gym_data.qvel.copy())
+        return state.replace(pipeline_state=mjx.put_data(env.mj_model, gym_data))
+
     rng = np.random.default_rng(seed)
 
     start_states = []
@@ -66,23 +106,33 @@ def compare(task: str, starts: int, steps: int, seed: int) -> dict:
     if near is not None:
         start_states.append(("near-termination", *near))
 
+    nudged_env = gymnasium_env(task, solver)
     runs = []
     for kind, qpos, qvel in start_states:
         # As Gymnasium's reset does: clear the data (contact forces included), then set the state.
         mujoco.mj_resetData(gym_env.model, gym_env.data)
         gym_env.set_state(qpos, qvel)
+        mujoco.mj_resetData(nudged_env.model, nudged_env.data)
+        nudged_env.set_state(qpos + NUDGE, qvel)
         gym_obs = gym_env._get_obs()
         state = reset_to(qpos, qvel)
-        obs_err = [float(np.max(np.abs(np.asarray(state.obs) - gym_obs)))]
+        obs_err = [max_abs(state.obs, gym_obs)]
         reward_err, qpos_err, mismatches, terminated_at = [], [], 0, None
+        synced_obs_err, synced_reward_err, synced_mismatches, nudged_obs_err = [], [], 0, []
         for t in range(steps):
             action = rng.uniform(gym_env.action_space.low, gym_env.action_space.high)
+            synced = step(synced_state(gym_env.data), action)
             gym_obs, gym_reward, gym_terminated, _, _ = gym_env.step(action)
+            nudged_obs, *_ = nudged_env.step(action)
             state = step(state, action)
-            obs_err.append(float(np.max(np.abs(np.asarray(state.obs) - gym_obs))))
+            obs_err.append(max_abs(state.obs, gym_obs))
             reward_err.append(abs(float(state.reward) - float(gym_reward)))
-            qpos_err.append(float(np.max(np.abs(np.asarray(state.pipeline_state.qpos) - gym_env.data.qpos))))
+            qpos_err.append(max_abs(state.pipeline_state.qpos, gym_env.data.qpos))
             mismatches += int(bool(state.done) != bool(gym_terminated))
+            synced_obs_err.append(max_abs(synced.obs, gym_obs))
+            synced_reward_err.append(abs(float(synced.reward) - float(gym_reward)))
+            synced_mismatches += int(bool(synced.done) != bool(gym_terminated))
+            nudged_obs_err.append(max_abs(nudged_obs, gym_obs))
             # Keep stepping past a termination: the physics stays comparable, and so do the flags.
             if gym_terminated and terminated_at is None:
                 terminated_at = t
@@ -95,9 +145,13 @@ def compare(task: str, starts: int, steps: int, seed: int) -> dict:
                 qpos_err=qpos_err,
                 termination_mismatches=mismatches,
                 terminated_at=terminated_at,
+                synced_obs_err=synced_obs_err,
+                synced_reward_err=synced_reward_err,
+                synced_termination_mismatches=synced_mismatches,
+                nudged_obs_err=nudged_obs_err,
             )
         )
-    return dict(task=task, x64=bool(jax.config.jax_enable_x64), runs=runs)
+    return dict(task=task, x64=bool(jax.config.jax_enable_x64), project_solver=project_solver, runs=runs)
 
 
 def main() -> None:
@@ -106,8 +160,11 @@ def main() -> None:
     parser.add_argument("--starts", type=int, default=3)
     parser.add_argument("--steps", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--project-solver", action="store_true", help="give Gymnasium's model the project's solver"
+    )
     args = parser.parse_args()
-    print(json.dumps(compare(args.task, args.starts, args.steps, args.seed)))
+    print(json.dumps(compare(args.task, args.starts, args.steps, args.seed, args.project_solver)))
 
 
 if __name__ == "__main__":

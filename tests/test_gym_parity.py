@@ -2,49 +2,75 @@
 
 Each case runs tests/gym_parity.py in a float64 subprocess (float64 keeps rounding, which chaotic
 contact dynamics amplify, out of the comparison and out of the other tests): from several reset
-states and one state five steps before a termination, the same uniform random actions go to both;
-observations, rewards and termination flags must agree at every step within the stated tolerances.
+states and one state five steps before a termination, the same uniform random actions go to both.
+
+Two checks per start state, 50 steps each:
+- synced: at every step the project's env takes one step from Gymnasium's exact state (all of its
+  MjData). This is the check of each task's definition; observations, rewards and termination
+  flags must agree at every step within tight tolerances.
+- free: the project's env runs on its own from the start state. Differences the size of the
+  constraint solver's tolerance (where a contact or a joint limit is active) and of rounding grow
+  as far as the dynamics amplify them, and that depends on the trajectory: on HalfCheetah,
+  Gymnasium started 1e-12 apart from itself drifts by 7e-8 to 0.13 in observations over 50 steps,
+  depending on the actions. The free tolerances therefore carry a wide margin over what was
+  measured (benchmarks/parity_sweep.py, mujoco and mujoco-mjx 4.1.0); the synced ones are the
+  precise statement.
 """
 
 import json
 import os
 import subprocess
 import sys
+from typing import NamedTuple
 
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-# task: (steps, max |obs diff|, max |reward diff|)
+
+class Tolerance(NamedTuple):
+    synced_obs: float
+    synced_reward: float
+    free_obs: float
+    free_reward: float
+
+
+STEPS = 50
+# Largest differences measured over 8 action seeds (32 runs; HalfCheetah 24) are in the comments.
 TOLERANCES = {
-    # Once the pole falls onto its hinge limit, the limit force is solved to the solver's tolerance.
-    "inverted_pendulum": (50, 1e-6, 1e-10),
-    "inverted_double_pendulum": (50, 1e-8, 1e-8),
-    "halfcheetah": (50, 1e-7, 1e-8),
-    "hopper": (50, 1e-10, 1e-10),
-    "walker2d": (50, 1e-10, 1e-10),
-    # Ant and Humanoid: see envs/locomotion.py. MJX's RK4 leaves ~1e-6 per step in the root
-    # orientation; Ant's contacts amplify it past 1e-3 within about five steps, so its step-level
-    # check is short and its episode statistics are compared as well. Humanoid (Newton for PGS)
-    # stays within 1e-2 in observations (contact forces of hundreds of newtons included) for ten.
-    "ant": (3, 5e-3, 5e-3),
-    "humanoid": (10, 1e-2, 1e-3),
+    # Synced 2e-7: once the pole rests on its hinge limit, the limit force is solved only to the
+    # solver's tolerance. Free 2.5e-7.
+    "inverted_pendulum": Tolerance(1e-5, 1e-12, 1e-5, 1e-12),
+    # Synced 4e-7 / 5e-8 and free 8e-5 / 1e-4, both from one run that falls onto a limit; every
+    # other run stays within 1e-11.
+    "inverted_double_pendulum": Tolerance(1e-5, 1e-6, 1e-3, 1e-3),
+    # Synced 8e-13 / 2e-14. Free 1.5e-5 / 1.5e-6: the trajectory is chaotic (see above).
+    "halfcheetah": Tolerance(1e-10, 1e-12, 1e-3, 1e-4),
+    # Synced 2e-8 / 7e-15: foot contacts are solved to the solver's tolerance. Free 4e-8 / 3e-9.
+    "hopper": Tolerance(1e-6, 1e-12, 1e-6, 1e-7),
+    # Synced 4e-13 / 5e-14. Free 3e-12 / 1e-13.
+    "walker2d": Tolerance(1e-10, 1e-12, 1e-9, 1e-10),
+    # Ant: synced 2e-12 / 1.5e-14, free 1.2e-9 / 4.4e-10 (2 action seeds, 8 runs); Gymnasium nudged
+    # by 1e-12 drifts up to 4e-6 from itself, hence the free margin. Before mujoco-mjx 4.1.0 the
+    # free run drifted by order 1 within ten steps (envs/locomotion.py).
+    "ant": Tolerance(1e-9, 1e-10, 1e-5, 1e-5),
+    # Humanoid, against Gymnasium with Newton in place of its PGS (the project's solver; PGS's own
+    # answer is compared in benchmarks/RESULTS.md): synced 6.6e-2 / 1.8e-5 and free 0.27 / 4e-4
+    # (2 action seeds, 8 runs), from the foot-pelvis contact of envs/locomotion.py; observations
+    # hold contact forces of hundreds of newtons.
+    "humanoid": Tolerance(0.5, 2e-4, 2.0, 4e-3),
 }
+# Tasks compared against Gymnasium's model with the project's constraint solver.
+PROJECT_SOLVER = {"humanoid"}
 SLOW = {"ant", "humanoid"}
 
 
 def run_parity(task: str, steps: int, starts: int = 3) -> dict:
     env = dict(os.environ, JAX_ENABLE_X64="1")
+    script = os.path.join(ROOT, "tests", "gym_parity.py")
+    flags = ["--project-solver"] if task in PROJECT_SOLVER else []
     result = subprocess.run(
-        [
-            sys.executable,
-            os.path.join(ROOT, "tests", "gym_parity.py"),
-            task,
-            "--starts",
-            str(starts),
-            "--steps",
-            str(steps),
-        ],
+        [sys.executable, script, task, "--starts", str(starts), "--steps", str(steps), *flags],
         capture_output=True,
         text=True,
         env=env,
@@ -58,16 +84,20 @@ def run_parity(task: str, steps: int, starts: int = 3) -> dict:
     "task", [pytest.param(t, marks=pytest.mark.slow) if t in SLOW else t for t in TOLERANCES]
 )
 def test_steps_match_gymnasium(task):
-    steps, obs_tol, reward_tol = TOLERANCES[task]
-    report = run_parity(task, steps)
+    tol = TOLERANCES[task]
+    report = run_parity(task, STEPS)
     assert report["x64"]
     kinds = {run["kind"] for run in report["runs"]}
     assert "reset" in kinds
     for run in report["runs"]:
-        assert run["steps"] == steps
-        assert max(run["obs_err"]) < obs_tol, (run["kind"], max(run["obs_err"]))
-        assert max(run["reward_err"]) < reward_tol, (run["kind"], max(run["reward_err"]))
-        assert run["termination_mismatches"] == 0, run["kind"]
+        kind = run["kind"]
+        assert run["steps"] == STEPS
+        assert run["synced_termination_mismatches"] == 0, kind
+        assert max(run["synced_obs_err"]) < tol.synced_obs, (kind, max(run["synced_obs_err"]))
+        assert max(run["synced_reward_err"]) < tol.synced_reward, (kind, max(run["synced_reward_err"]))
+        assert max(run["obs_err"]) < tol.free_obs, (kind, max(run["obs_err"]))
+        assert max(run["reward_err"]) < tol.free_reward, (kind, max(run["reward_err"]))
+        assert run["termination_mismatches"] == 0, kind
     if task in ("hopper", "walker2d", "inverted_pendulum", "inverted_double_pendulum"):
         # A run from just before a termination checks the termination rule itself.
         near = [run for run in report["runs"] if run["kind"] == "near-termination"]
