@@ -44,9 +44,9 @@ TOLERANCES = {
     # Synced 4e-7 / 5e-8 and free 8e-5 / 1e-4, both from one run that falls onto a limit; every
     # other run stays within 1e-11.
     "inverted_double_pendulum": Tolerance(1e-5, 1e-6, 1e-3, 1e-3),
-    # Synced 8e-13 / 2e-14. Free 1.5e-5 / 1.5e-6: the trajectory is chaotic (see above).
+    # Synced 1.1e-12 / 2e-14. Free 1.5e-5 / 1.5e-6: the trajectory is chaotic (see above).
     "halfcheetah": Tolerance(1e-10, 1e-12, 1e-3, 1e-4),
-    # Synced 2e-8 / 7e-15: foot contacts are solved to the solver's tolerance. Free 4e-8 / 3e-9.
+    # Synced 2e-8 / 7e-15, in contact steps (likely the solver's tolerance). Free 4e-8 / 3e-9.
     "hopper": Tolerance(1e-6, 1e-12, 1e-6, 1e-7),
     # Synced 4e-13 / 5e-14. Free 3e-12 / 1e-13.
     "walker2d": Tolerance(1e-10, 1e-12, 1e-9, 1e-10),
