@@ -89,13 +89,6 @@ def compare(task: str, starts: int, steps: int, seed: int, project_solver: bool 
     gym_env = gymnasium_env(task, solver)
     reset_to, step = jax.jit(env.reset_to), jax.jit(env.step)
 
-    def synced_state(gym_data):
-        # All of Gymnasium's data, not only qpos and qvel: the kinematics it holds after a step are
-        # those of the step's last physics step (rewards read them as the "before" positions), and
-        # its solver's warm start is the last acceleration.
-        state = reset_to(gym_data.qpos.copy(), gym_data.qvel.copy())
-        return state.replace(pipeline_state=mjx.put_data(env.mj_model, gym_data))
-
     rng = np.random.default_rng(seed)
 
     start_states = []
@@ -121,7 +114,11 @@ def compare(task: str, starts: int, steps: int, seed: int, project_solver: bool 
         synced_obs_err, synced_reward_err, synced_mismatches, nudged_obs_err = [], [], 0, []
         for t in range(steps):
             action = rng.uniform(gym_env.action_space.low, gym_env.action_space.high)
-            synced = step(synced_state(gym_env.data), action)
+            # All of Gymnasium's data, not only qpos and qvel: the kinematics it holds after a step
+            # are those of the step's last physics step (rewards read them as the "before"
+            # positions), and its solver's warm start is the last acceleration. The step reads
+            # nothing else of the state it is given.
+            synced = step(state.replace(pipeline_state=mjx.put_data(env.mj_model, gym_env.data)), action)
             gym_obs, gym_reward, gym_terminated, _, _ = gym_env.step(action)
             nudged_obs, *_ = nudged_env.step(action)
             state = step(state, action)
