@@ -285,7 +285,7 @@ def make_trainer(
         )
 
     def prefill_one(carry: Carry) -> Carry:
-        return jax.lax.fori_loop(0, schedule.prefill_steps, lambda _, c: collect(c), carry)
+        return jax.lax.fori_loop(0, schedule.prefill_steps, lambda _, c: strongly_typed(collect(c), c), carry)
 
     def drawn_updates(carry: Carry, key_sample: jax.Array, key_update: jax.Array) -> tuple[Carry, dict]:
         """The k updates of a step with uniform or ERE sampling: one draw of indices for all k
@@ -400,8 +400,12 @@ def make_trainer(
         return carry._replace(evals=jax.lax.cond(slot >= 0, begin, lambda evals: evals, carry.evals))
 
     def scan_chunk(carry: Carry, step) -> tuple[Carry, dict]:
+        def typed_step(c: Carry, index: jax.Array):
+            stepped, outputs = step(c, index)
+            return strongly_typed(stepped, c), outputs
+
         steps_of_chunk = jnp.arange(schedule.chunk_steps, dtype=jnp.int32)
-        carry, (metrics, bad, steps, *updated) = jax.lax.scan(step, carry, steps_of_chunk)
+        carry, (metrics, bad, steps, *updated) = jax.lax.scan(typed_step, carry, steps_of_chunk)
         if updated:  # the mean over the steps that did update (NaN if none did)
             weight = updated[0].astype(jnp.float32)
             metrics = jax.tree.map(lambda x: jnp.sum(x * weight) / jnp.sum(weight), metrics)
@@ -449,7 +453,8 @@ def make_trainer(
             amsgrad = np.asarray([v == "amsgrad" for v in values])
 
     def init(keys: jax.Array) -> Carry:
-        return jax.vmap(init_one)(keys, ring_lengths, amsgrad)
+        carry = jax.vmap(init_one)(keys, ring_lengths, amsgrad)
+        return strongly_typed(carry, carry)  # an env's reset may leave weak types too
 
     prefill = jax.vmap(prefill_one, axis_name=AGENTS)
     evaluate = jax.vmap(evaluate_one)
@@ -505,6 +510,15 @@ def make_trainer(
         data_shards=shards,
         **common,
     )
+
+
+def strongly_typed(new: Carry, old: Carry) -> Carry:
+    """`new` with the dtypes of `old` and no weak types. Some envs' states pick up weak types in a
+    step (Brax's Ant, Hopper, Walker2d and Humanoid set a reward metric from a Python float); loops
+    let such a carry through, so a compiled chunk would hand back arrays of another type than it
+    took, and the next call would compile the whole chunk a second time. Every loop body here ends
+    with this, so every carry between the compiled programs is strongly typed."""
+    return jax.tree.map(lambda x, like: jax.lax.convert_element_type(x, like.dtype), new, old)
 
 
 def place(trainer: Trainer, carry: Carry) -> Carry:

@@ -3,11 +3,14 @@
 import dataclasses
 
 import jax
+import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import envs
+from envs.pendulum import Pendulum
 from sac_jax.config import SACConfig, TrainConfig
-from sac_jax.loop import agent_keys, make_schedule, make_trainer, seed_keys
+from sac_jax.loop import ChunkControl, agent_keys, make_schedule, make_trainer, seed_keys
 
 SMALL = TrainConfig(
     env="pendulum",
@@ -127,3 +130,33 @@ def test_evaluation_reports_one_return_per_episode_and_seed():
     assert result.episode_return.shape == (2, 3)
     np.testing.assert_array_equal(result.episode_length, 50)
     assert np.all(result.episode_return < 0)
+
+
+
+class WeakMetricPendulum(Pendulum):
+    """Pendulum whose step sets a metric from a Python float, as Brax's Ant does for its survival
+    reward: a weakly typed array in the state after the first step."""
+
+    def reset(self, rng):
+        state = super().reset(rng)
+        return state.replace(metrics={"bonus": jnp.zeros((), jnp.float32)})
+
+    def step(self, state, action):
+        stepped = super().step(state, action)
+        return stepped.replace(metrics={"bonus": jnp.broadcast_to(1.0, stepped.reward.shape)})
+
+
+@pytest.mark.parametrize("fused_eval", [False, True])
+def test_a_chunk_hands_back_the_types_it_took_so_it_compiles_once(fused_eval):
+    config = dataclasses.replace(SMALL, fused_eval=fused_eval)
+    trainer = make_trainer(config, WeakMetricPendulum())
+    carry = trainer.init(seed_keys(0, 1))
+    if not fused_eval:
+        carry = trainer.prefill(carry)
+    keys = jax.random.split(jax.random.PRNGKey(1), 1)
+    for chunk in range(2):
+        args = (ChunkControl(keys, np.int32(chunk - 1), np.bool_(True), np.int32(100 * chunk)),)
+        before = jax.tree.map(lambda x: (x.dtype, x.weak_type), carry)
+        carry, _ = trainer.train_chunk(carry, *args) if fused_eval else trainer.train_chunk(carry)
+        assert jax.tree.map(lambda x: (x.dtype, x.weak_type), carry) == before
+    assert trainer.train_chunk._cache_size() == 1
