@@ -132,7 +132,6 @@ def test_evaluation_reports_one_return_per_episode_and_seed():
     assert np.all(result.episode_return < 0)
 
 
-
 class WeakMetricPendulum(Pendulum):
     """Pendulum whose step sets a metric from a Python float, as Brax's Ant does for its survival
     reward: a weakly typed array in the state after the first step."""
