@@ -153,9 +153,18 @@ def test_a_chunk_hands_back_the_types_it_took_so_it_compiles_once(fused_eval):
     if not fused_eval:
         carry = trainer.prefill(carry)
     keys = jax.random.split(jax.random.PRNGKey(1), 1)
+
+    def types(tree):
+        return jax.tree.map(lambda x: (x.dtype, x.weak_type), tree)
+
     for chunk in range(2):
-        args = (ChunkControl(keys, np.int32(chunk - 1), np.bool_(True), np.int32(100 * chunk)),)
-        before = jax.tree.map(lambda x: (x.dtype, x.weak_type), carry)
-        carry, _ = trainer.train_chunk(carry, *args) if fused_eval else trainer.train_chunk(carry)
-        assert jax.tree.map(lambda x: (x.dtype, x.weak_type), carry) == before
+        before = types(carry)
+        if fused_eval:  # an evaluation begins in the first chunk and runs on in the second
+            control = ChunkControl(
+                keys, np.int32(0 if chunk == 0 else -1), np.bool_(True), np.int32(100 * chunk)
+            )
+            carry, _ = trainer.train_chunk(carry, control)
+        else:
+            carry, _ = trainer.train_chunk(carry)
+        assert types(carry) == before
     assert trainer.train_chunk._cache_size() == 1
