@@ -514,7 +514,8 @@ def make_trainer(
 
 def strongly_typed(new: Carry, old: Carry) -> Carry:
     """`new` with the dtypes of `old` and no weak types. Some envs' states pick up weak types in a
-    step (Brax's Ant, Hopper, Walker2d and Humanoid set a reward metric from a Python float); loops
+    step (Brax's Ant, Hopper, Walker2d, Humanoid and inverted pendulum set reward terms from Python
+    floats); loops
     let such a carry through, so a compiled chunk would hand back arrays of another type than it
     took, and the next call would compile the whole chunk a second time. Every loop body here ends
     with this, so every carry between the compiled programs is strongly typed."""
