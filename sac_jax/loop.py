@@ -515,10 +515,9 @@ def make_trainer(
 def strongly_typed(new: Carry, old: Carry) -> Carry:
     """`new` with the dtypes of `old` and no weak types. Some envs' states pick up weak types in a
     step (Brax's Ant, Hopper, Walker2d, Humanoid and inverted pendulum set reward terms from Python
-    floats); loops
-    let such a carry through, so a compiled chunk would hand back arrays of another type than it
-    took, and the next call would compile the whole chunk a second time. Every loop body here ends
-    with this, so every carry between the compiled programs is strongly typed."""
+    floats); loops let such a carry through, so a compiled chunk would hand back arrays of another
+    type than it took, and the next call would compile the whole chunk a second time. Every loop
+    body here ends with this, so every carry between the compiled programs is strongly typed."""
     return jax.tree.map(lambda x, like: jax.lax.convert_element_type(x, like.dtype), new, old)
 
 
