@@ -507,7 +507,15 @@ def _train(
                         rate = chunk_env_steps / (time.perf_counter() - t0)
                         if fused is not None:
                             fused.add(chunk, metrics, rate, elapsed())
+                            rows_before = logger.rows
                             last_return = log_finished(last_return)
+                            if logger.rows == rows_before and not console.is_terminal:
+                                # No bar in a log file: without this line a fused run says nothing
+                                # until its first evaluation is over, which can be many chunks in.
+                                console.print(
+                                    f"steps {env_steps_after(chunk):>10,}  evaluations under way  "
+                                    f"{rate:,.0f} steps/s"
+                                )
                         else:
                             if stop_request.signal_name and chunk < schedule.num_chunks:
                                 # Stopping (a preemption's grace period is often 30 s): the chunk is

@@ -5,6 +5,7 @@ under way."""
 from __future__ import annotations
 
 import dataclasses
+import io
 import os
 import signal
 
@@ -76,12 +77,19 @@ def test_a_fused_evaluation_is_the_separate_evaluation_of_the_same_agent():
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory):
-    """runs.FLAGS on Pendulum, fused: 10 chunks of 125 batched steps, 200-step episodes, two slots."""
+def reference_and_output(tmp_path_factory):
+    """runs.FLAGS on Pendulum, fused: 10 chunks of 125 batched steps, 200-step episodes, two slots;
+    and what it printed to a console that is not a terminal (a log file)."""
     config = runs.config(tmp_path_factory.mktemp("fused") / "run", fused_eval=True)
-    result = run.start(config, console=QUIET)
+    log_file = io.StringIO()
+    result = run.start(config, console=Console(file=log_file, width=200))
     assert result.stopped_by is None
-    return result
+    return result, log_file.getvalue()
+
+
+@pytest.fixture(scope="module")
+def reference(reference_and_output):
+    return reference_and_output[0]
 
 
 def test_a_fused_run_logs_every_evaluation_once_in_order(reference):
@@ -95,6 +103,16 @@ def test_a_fused_run_logs_every_evaluation_once_in_order(reference):
     assert not np.asarray(reference.carry.evals.steps_left).any()
     store = checkpoint.CheckpointStore(reference.run_dir, create=False)
     assert store.read_record(5000)["fused_rows"] == []  # the last checkpoint waited for them
+
+
+def test_a_fused_run_in_a_log_file_says_something_after_every_chunk(reference_and_output):
+    # Each 200-step evaluation spans two chunks of 125 steps: the first chunk ends with no finished
+    # evaluation to log, so it prints a line of its own instead of leaving the log silent.
+    _, output = reference_and_output
+    lines = [line for line in output.splitlines() if line.startswith("steps ")]
+    assert "evaluations under way" in lines[0] and lines[0].split()[1] == "500"
+    rows = [int(line.split()[1].replace(",", "")) for line in lines if " return " in line]
+    assert rows == list(range(500, 5001, 500))  # and every row once, in order
 
 
 def sigterm_when(predicate):
