@@ -4,11 +4,15 @@ with Brax's MJX Ant beside the project's Ant in the same process.
     python benchmarks/env_throughput.py                       # every task, every batch size
     python benchmarks/env_throughput.py --tasks ant brax-ant --batches 1024
     python benchmarks/env_throughput.py --tasks ant --resets ended every   # what a reset costs
+    python benchmarks/env_throughput.py --compile-threads 3   # three rows compile at once
 
 Each measurement compiles a `lax.scan` of 100 auto-resetting steps with random actions in [-1, 1]
-(rescaled to the control range), runs it once to warm up, then times 3 runs. Prints a table last and
-adds each row, as soon as it is measured, to one JSON file per card under benchmarks/results/ (a later
-run of the same task, batch, options, resets and XLA flags replaces that row).
+(rescaled to the control range), runs it once to warm up, then times 3 runs. On a GPU a row's compile
+(about a minute for the project's Ant) takes longer than its timing, so `--compile-threads N` compiles
+N rows at once and then times them one after another, with nothing compiling beside a timed run.
+Prints a table last and adds each row, as soon as it is measured, to one JSON file per card under
+benchmarks/results/ (a later run of the same task, batch, options, resets and XLA flags replaces
+that row).
 
 `--resets ended` (the default) steps the batch as the training loop does, computing resets only in
 steps where some episode ended; `every` computes one for every env at every step. Under random
@@ -24,6 +28,8 @@ import json
 import os
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, NamedTuple
 
 import jax
 from mujoco import mjx
@@ -57,22 +63,36 @@ def with_options(env, options: dict[str, float]):
     return env
 
 
-def measure(
+class Prepared(NamedTuple):
+    """One row's programs, lowered (traced) and then compiled ahead of time, so that several rows
+    can compile at once."""
+
+    task: str
+    batch: int
+    steps: int
+    options: dict
+    resets: str
+    reset: Any
+    rollout: Any
+    compile_s: float
+
+
+def lower(
     task: str,
     batch: int,
     steps: int = 100,
-    repeats: int = 3,
     options: dict | None = None,
     resets: str = "ended",
-) -> dict:
-    """One row: `resets` "ended" steps the batch as the training loop does (AutoReset.step_batch:
-    resets computed only in steps where an episode ended), "every" with `vmap(step)`, which
-    computes a reset for every env at every step."""
+) -> Prepared:
+    """Builds one row's env and traces its programs (in the calling thread: tracing holds the GIL,
+    and MuJoCo's model loading is left to one thread). `resets` "ended" steps the batch as the
+    training loop does (AutoReset.step_batch: resets computed only in steps where an episode ended),
+    "every" with `vmap(step)`, which computes a reset for every env at every step."""
+    t0 = time.perf_counter()
     base = with_options(envs.make(task), options or {})
     env = wrappers.AutoReset(wrappers.TimeLimit(wrappers.ActionRescale(base), 1000))
     step = env.step_batch if resets == "ended" else jax.vmap(env.step)
 
-    @jax.jit
     def rollout(state, key):
         def body(state, key):
             action = jax.random.uniform(key, (batch, env.action_size), minval=-1.0, maxval=1.0)
@@ -81,30 +101,54 @@ def measure(
         state, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
         return state
 
+    keys = jax.random.split(jax.random.PRNGKey(0), batch)
+    reset = jax.jit(jax.vmap(env.reset)).lower(keys)
+    states = jax.eval_shape(jax.vmap(env.reset), keys)
+    traced = jax.jit(rollout).lower(states, jax.random.PRNGKey(1))
+    return Prepared(task, batch, steps, options or {}, resets, reset, traced, time.perf_counter() - t0)
+
+
+def compile_row(lowered: Prepared) -> Prepared:
+    """Compiles a lowered row (XLA compiles outside the GIL, so threads overlap here)."""
     t0 = time.perf_counter()
-    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
-    state = rollout(state, jax.random.PRNGKey(1))
+    reset, rollout = lowered.reset.compile(), lowered.rollout.compile()
+    return lowered._replace(
+        reset=reset, rollout=rollout, compile_s=lowered.compile_s + time.perf_counter() - t0
+    )
+
+
+def time_row(prepared: Prepared, repeats: int = 3) -> dict:
+    """Runs a prepared row once to warm up, then times `repeats` runs."""
+    t0 = time.perf_counter()
+    state = prepared.reset(jax.random.split(jax.random.PRNGKey(0), prepared.batch))
+    state = prepared.rollout(state, jax.random.PRNGKey(1))
     jax.block_until_ready(state)
-    compile_s = time.perf_counter() - t0
+    first_s = time.perf_counter() - t0
     times = []
     for i in range(repeats):
         t0 = time.perf_counter()
-        state = rollout(state, jax.random.PRNGKey(2 + i))
+        state = prepared.rollout(state, jax.random.PRNGKey(2 + i))
         jax.block_until_ready(state)
         times.append(time.perf_counter() - t0)
     median = sorted(times)[len(times) // 2]
+    batch, steps = prepared.batch, prepared.steps
     return dict(
-        task=task,
+        task=prepared.task,
         batch=batch,
         steps=steps,
-        compile_and_first_s=round(compile_s, 2),
+        compile_and_first_s=round(prepared.compile_s + first_s, 2),
         median_s=round(median, 4),
         env_steps_per_s=round(batch * steps / median, 1),
-        options=options or {},
-        resets=resets,
+        options=prepared.options,
+        resets=prepared.resets,
         # XLA's flags change the compiled step (e.g. command buffers), so a row is keyed on them too.
         xla_flags=os.environ.get("XLA_FLAGS", ""),
     )
+
+
+def measure(task: str, batch: int, steps: int = 100, repeats: int = 3, **kwargs) -> dict:
+    """One row, compiled and timed."""
+    return time_row(compile_row(lower(task, batch, steps, **kwargs)), repeats)
 
 
 def merge_rows(path: str, device: str, rows: list[dict]) -> list[dict]:
@@ -150,20 +194,37 @@ def main() -> None:
         help="ended: resets only in steps where an episode ended, as the training loop steps; "
         "every: a reset computed for every env at every step (jax.vmap of AutoReset.step)",
     )
+    parser.add_argument(
+        "--compile-threads",
+        type=int,
+        default=1,
+        help="rows compiled at once (XLA compiles outside the GIL); each group is timed after it compiled",
+    )
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     args = parser.parse_args()
     options = dict(item.split("=", 1) for item in args.option)
     device = getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform)
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, f"env_throughput-{device.replace(' ', '_')}.json")
+    plan = [(t, b, r) for t in args.tasks for b in args.batches for r in args.resets]
     rows = []
-    for task in args.tasks:
-        for batch in args.batches:
-            for resets in args.resets:
-                rows.append(measure(task, batch, args.steps, options=options, resets=resets))
+    with ThreadPoolExecutor(args.compile_threads) as pool:
+        # Rows compile in groups of --compile-threads at once; a group's rows are timed one by one
+        # once all of them have compiled, so no compile runs beside a timed run.
+        for first in range(0, len(plan), args.compile_threads):
+            group = plan[first : first + args.compile_threads]
+            t0 = time.perf_counter()
+            lowered = [lower(task, batch, args.steps, options, resets) for task, batch, resets in group]
+            compiled = list(pool.map(compile_row, lowered))
+            group_s = time.perf_counter() - t0
+            for prepared in compiled:
+                rows.append(
+                    dict(time_row(prepared), compile_group=len(group), group_compile_s=round(group_s, 2))
+                )
                 print(json.dumps(rows[-1]), flush=True)
                 # Saved row by row: a run stopped at a time limit keeps what it measured.
                 merged = merge_rows(path, device, rows[-1:])
+            del lowered, compiled
     print(f"\nenv steps/s on {device} (jax {jax.__version__}); {len(merged)} rows in {path}, this run's:")
     print(f"{'task':26} {'options':28} {'resets':>7} {'batch':>7} {'env steps/s':>14} {'compile s':>10}")
     for row in rows:
