@@ -1,0 +1,22 @@
+"""benchmarks/soak_memory.py: memory growth after a run's first row, from its system.csv."""
+
+import os
+import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
+
+from soak_memory import growth, read_rows  # noqa: E402
+
+
+def test_growth_is_counted_from_the_second_row_and_a_blank_is_unmeasured(tmp_path):
+    (tmp_path / "system.csv").write_text(
+        "env_steps,wall_time,device_bytes_in_use,device_peak_bytes,host_rss_bytes\n"
+        "1000,10.0,,,100\n"  # before the first chunk settled: not counted
+        "2000,20.0,,,500\n"
+        "3000,30.0,,,800\n"
+        "4000,40.0,,,700\n"
+    )
+    rows = read_rows(str(tmp_path))
+    assert [row["env_steps"] for row in rows] == [1000, 2000, 3000, 4000]
+    assert growth(rows, "host_rss_bytes") == (200, 300)
+    assert growth(rows, "device_bytes_in_use") is None
