@@ -9,7 +9,9 @@ with Brax's MJX Ant beside the project's Ant in the same process.
 Each measurement compiles a `lax.scan` of 100 auto-resetting steps with random actions in [-1, 1]
 (rescaled to the control range), runs it once to warm up, then times 3 runs. On a GPU a row's compile
 (about a minute for the project's Ant) takes longer than its timing, so `--compile-threads N` compiles
-N rows at once and then times them one after another, with nothing compiling beside a timed run.
+N rows at once and then times them one after another, with nothing compiling beside a timed run
+(a row's `compile_and_first_s` then overlaps its group's other compiles; `group_compile_s` is the
+group's wall time).
 Prints a table last and adds each row, as soon as it is measured, to one JSON file per card under
 benchmarks/results/ (a later run of the same task, batch, options, resets and XLA flags replaces
 that row).
@@ -202,6 +204,8 @@ def main() -> None:
     )
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     args = parser.parse_args()
+    if args.compile_threads < 1:
+        parser.error(f"--compile-threads is {args.compile_threads}; give 1 or more")
     options = dict(item.split("=", 1) for item in args.option)
     device = getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform)
     os.makedirs(args.out, exist_ok=True)
@@ -224,7 +228,6 @@ def main() -> None:
                 print(json.dumps(rows[-1]), flush=True)
                 # Saved row by row: a run stopped at a time limit keeps what it measured.
                 merged = merge_rows(path, device, rows[-1:])
-            del lowered, compiled
     print(f"\nenv steps/s on {device} (jax {jax.__version__}); {len(merged)} rows in {path}, this run's:")
     print(f"{'task':26} {'options':28} {'resets':>7} {'batch':>7} {'env steps/s':>14} {'compile s':>10}")
     for row in rows:
