@@ -98,6 +98,12 @@ def _stop_on_signals() -> Iterator[_StopRequest]:
             signal.signal(s, handler)
 
 
+def _stderr_console() -> Console:
+    # soft_wrap: a line longer than the console stays one line; in a log file rich would otherwise
+    # break it at 80 columns.
+    return Console(stderr=True, soft_wrap=True)
+
+
 def _plain(metrics: dict) -> dict:
     """Host metrics as JSON-ready lists (per seed)."""
     return {name: np.asarray(value).tolist() for name, value in metrics.items()}
@@ -187,7 +193,7 @@ def start(
 
     `should_stop(chunk)`, asked before each chunk (for tests and wall-clock budgets), ends the run
     early like a stop signal, except that a fused run first finishes the evaluations under way."""
-    console = console or Console(stderr=True)
+    console = console or _stderr_console()
     primary = jax.process_index() == 0  # under jax.distributed only process 0 writes the run dir
     validate(config if primary else dataclasses.replace(config, output_dir=None))
     run_dir = config.output_dir or default_run_dir(config)
@@ -268,7 +274,7 @@ def load_run(
     device count, one ring per data-parallel device; on another count it is re-split
     (`loop.reshard_replay`), and the continuation draws other random numbers than the original
     device count would have."""
-    console = console or Console(stderr=True)
+    console = console or _stderr_console()
     config = load_config(run_dir)
     if total_steps is not None:
         config = dataclasses.replace(config, total_steps=total_steps)
@@ -307,7 +313,7 @@ def resume(
 ) -> RunResult:
     """Continues the run in `run_dir` from its last complete checkpoint (optionally for longer, or
     on another number of devices)."""
-    console = console or Console(stderr=True)
+    console = console or _stderr_console()
     loaded = load_run(run_dir, total_steps, console, devices)
     config, record = loaded.config, loaded.record
     # A fused run stopped before its last evaluations were over still has rows to log.
