@@ -65,6 +65,22 @@ def near_termination_states(gym_env, rng, before: int, tries: int = 20):
     return None
 
 
+def put_like(mj_model, reference, mj_data):
+    """`mj_data` moved to MJX with the dtypes of `reference`, an MJX Data of the same model.
+
+    `compare` compiles the step once, for the env's own state (about 40 s on a CPU), and runs it on
+    both. Two things differ otherwise: under float64 `mjx.put_data` gives the contacts' geom ids as
+    int32 where the env's state holds int64 (small integers: the cast changes no value), and its
+    arrays are committed to a device where the env's are not, which a jit call compiles for apart."""
+    import jax
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    put = mjx.put_data(mj_model, mj_data)
+    # Through NumPy: a new array from host data is uncommitted, like the env's.
+    return jax.tree.map(lambda ref, x: jnp.asarray(np.asarray(x), dtype=ref.dtype), reference, put)
+
+
 def gymnasium_env(task: str, solver=None):
     """Gymnasium's env for `task`, its constraint solver replaced by `solver` if one is given."""
     import gymnasium as gym
@@ -80,14 +96,14 @@ def compare(task: str, starts: int, steps: int, seed: int, project_solver: bool 
     PGS), so that what is compared is the task's definition, not the two solvers' answers."""
     import jax
     import mujoco
-    from mujoco import mjx
 
     import envs
 
     env = envs.make(task)
     solver = env.mj_model.opt.solver if project_solver else None
     gym_env = gymnasium_env(task, solver)
-    reset_to, step = jax.jit(env.reset_to), jax.jit(env.step)
+    reset_to = jax.jit(env.reset_to)
+    step = None
 
     rng = np.random.default_rng(seed)
 
@@ -109,6 +125,10 @@ def compare(task: str, starts: int, steps: int, seed: int, project_solver: bool 
         nudged_env.set_state(qpos + NUDGE, qvel)
         gym_obs = gym_env._get_obs()
         state = reset_to(qpos, qvel)
+        if step is None:
+            # Compiled once, ahead of time: the synced and the free steps run this one program, and
+            # a state that differs from the env's in dtype is refused instead of compiled for again.
+            step = jax.jit(env.step).lower(state, np.zeros(env.action_size)).compile()
         obs_err = [max_abs(state.obs, gym_obs)]
         reward_err, qpos_err, mismatches, terminated_at = [], [], 0, None
         synced_obs_err, synced_reward_err, synced_mismatches, nudged_obs_err = [], [], 0, []
@@ -118,7 +138,8 @@ def compare(task: str, starts: int, steps: int, seed: int, project_solver: bool 
             # are those of the step's last physics step (rewards read them as the "before"
             # positions), and its solver's warm start is the last acceleration. The step reads
             # nothing else of the state it is given.
-            synced = step(state.replace(pipeline_state=mjx.put_data(env.mj_model, gym_env.data)), action)
+            gym_state = put_like(env.mj_model, state.pipeline_state, gym_env.data)
+            synced = step(state.replace(pipeline_state=gym_state), action)
             gym_obs, gym_reward, gym_terminated, _, _ = gym_env.step(action)
             nudged_obs, *_ = nudged_env.step(action)
             state = step(state, action)
@@ -148,7 +169,12 @@ def compare(task: str, starts: int, steps: int, seed: int, project_solver: bool 
                 nudged_obs_err=nudged_obs_err,
             )
         )
-    return dict(task=task, x64=bool(jax.config.jax_enable_x64), project_solver=project_solver, runs=runs)
+    return dict(
+        task=task,
+        x64=bool(jax.config.jax_enable_x64),
+        project_solver=project_solver,
+        runs=runs,
+    )
 
 
 def main() -> None:

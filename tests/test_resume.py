@@ -206,7 +206,8 @@ def test_sigterm_finishes_the_chunk_checkpoints_and_prints_the_resume_command(re
     output, _ = process.communicate(timeout=300)
     assert process.returncode == 0, output
     # One line, whole: a log file's reader copies the command from it.
-    assert any(line.endswith(f"Resume with: python train.py --resume {run_dir}") for line in output.splitlines())
+    command = f"Resume with: python train.py --resume {run_dir}"
+    assert any(line.endswith(command) for line in output.splitlines()), output
     stopped_at = checkpoint_steps(run_dir)[-1]
     assert len(runs.progress_rows(run_dir)) == 1 + (stopped_at - 1000) // 500
     if stopped_at == 5000:
