@@ -115,10 +115,11 @@ class AutoReset(Wrapper):
         return state
 
     def step(self, state: State, action: jax.Array) -> State:
+        dtypes = _dtypes(state)
         key, reset_key = jax.random.split(state.info["reset_key"])
         stepped = self.env.step(_inner(state), action)
         merged = _start_next_episodes(stepped, self.env.reset(reset_key))
-        return _with_own_keys(merged, key, stepped.obs)
+        return _cast(dtypes, _with_own_keys(merged, key, stepped.obs))
 
     def step_batch(self, state: State, action: jax.Array, axis_names: tuple[str, ...] = ()) -> State:
         """`jax.vmap(self.step)` over a batch of envs (leading axis), with the batch's resets
@@ -131,6 +132,7 @@ class AutoReset(Wrapper):
         is taken over them too (a scalar `pmax`), since a condition that varies along a vmapped
         axis would turn the cond back into a select of both sides.
         """
+        dtypes = _dtypes(state)
         keys = jax.vmap(jax.random.split)(state.info["reset_key"])
         key, reset_key = keys[:, 0], keys[:, 1]
         stepped = jax.vmap(self.env.step)(_inner(state), action)
@@ -142,7 +144,7 @@ class AutoReset(Wrapper):
             return jax.vmap(_start_next_episodes)(stepped, jax.vmap(self.env.reset)(reset_key))
 
         merged = jax.lax.cond(any_done > 0, with_resets, lambda stepped: stepped, stepped)
-        return _with_own_keys(merged, key, stepped.obs)
+        return _cast(dtypes, _with_own_keys(merged, key, stepped.obs))
 
 
 def _inner(state: State) -> State:
@@ -175,6 +177,24 @@ def _with_own_keys(state: State, reset_key: jax.Array, terminal_obs: jax.Array) 
     info["reset_key"] = reset_key
     info["terminal_obs"] = terminal_obs
     return state.replace(info=info)
+
+
+def _dtypes(state: State):
+    """The dtype of each leaf of `state`, taken before a step (Brax's envs update the metrics dict
+    of the state they are given in place)."""
+    return jax.tree.map(lambda leaf: jnp.asarray(leaf).dtype, state)
+
+
+def _cast(dtypes, state: State) -> State:
+    """`state` with the leaves' `dtypes` of the state it was stepped from.
+
+    Several of Brax's envs return a few fields (a constant reward, a metric) as Python or weakly
+    typed floats after a step where their reset gave float32 arrays, so a jitted step would compile
+    once for the state that reset returns and again for the one it returns itself. The cast changes
+    no value."""
+    if jax.tree.structure(dtypes) != jax.tree.structure(state):
+        return state  # an env whose state changes its structure; jax.lax.scan would refuse it anyway
+    return jax.tree.map(lambda dtype, leaf: jnp.asarray(leaf, dtype), dtypes, state)
 
 
 _OWN_KEYS = ("reset_key", "terminal_obs")

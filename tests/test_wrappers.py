@@ -97,6 +97,19 @@ def test_brax_mjx_environment_steps_with_the_wrappers():
     assert np.all(np.isfinite(state.obs)) and state.info["terminal_obs"].shape == state.obs.shape
 
 
+@pytest.mark.parametrize("name", ["brax-inverted_pendulum", "brax-hopper"])
+def test_a_step_returns_the_dtypes_of_the_state_it_was_given(name):
+    """Brax's envs return some fields as weakly typed floats after a step; a jitted step would
+    then compile twice, for the state reset returns and for its own."""
+    env = wrappers.AutoReset(wrappers.TimeLimit(wrappers.ActionRescale(envs.make(name)), 10))
+    first = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
+    action = jax.ShapeDtypeStruct((env.action_size,), jnp.float32)
+    assert jax.eval_shape(env.step, first, action) == first
+    batch = jax.eval_shape(jax.vmap(env.reset), jax.random.split(jax.random.PRNGKey(0), 3))
+    actions = jax.ShapeDtypeStruct((3, env.action_size), jnp.float32)
+    assert jax.eval_shape(env.step_batch, batch, actions) == batch
+
+
 def staggered_batch(env, n, key):
     """n envs whose episodes are at different steps, so that they end at different times."""
     state = jax.vmap(env.reset)(jax.random.split(key, n))
