@@ -4,6 +4,9 @@ Each case runs tests/gym_parity.py in a float64 subprocess (float64 keeps roundi
 contact dynamics amplify, out of the comparison and out of the other tests): from several reset
 states and one state five steps before a termination, the same uniform random actions go to both.
 
+Each task's subprocess starts while the previous task's test runs (the parity_report fixture), so
+two compile at once on a machine of two cores or more.
+
 Two checks per start state, 50 steps each:
 - synced: at every step the project's env takes one step from Gymnasium's exact state (all of its
   MjData). This is the check of each task's definition; observations, rewards and termination
@@ -21,7 +24,8 @@ import json
 import os
 import subprocess
 import sys
-from typing import NamedTuple
+import tempfile
+from typing import IO, NamedTuple
 
 import pytest
 
@@ -65,27 +69,77 @@ PROJECT_SOLVER = {"humanoid"}
 SLOW = {"ant", "humanoid"}
 
 
-def run_parity(task: str, steps: int, starts: int = 3) -> dict:
+class Parity(NamedTuple):
+    process: subprocess.Popen
+    stdout: IO[str]
+    stderr: IO[str]
+
+
+def start_parity(task: str, steps: int = STEPS, starts: int = 3) -> Parity:
     env = dict(os.environ, JAX_ENABLE_X64="1")
     script = os.path.join(ROOT, "tests", "gym_parity.py")
     flags = ["--project-solver"] if task in PROJECT_SOLVER else []
-    result = subprocess.run(
+    # Files, not pipes: a subprocess started ahead of its test must never wait on a full pipe.
+    stdout, stderr = tempfile.TemporaryFile("w+"), tempfile.TemporaryFile("w+")
+    process = subprocess.Popen(
         [sys.executable, script, task, "--starts", str(starts), "--steps", str(steps), *flags],
-        capture_output=True,
+        stdout=stdout,
+        stderr=stderr,
         text=True,
         env=env,
-        timeout=900,
     )
-    assert result.returncode == 0, result.stderr[-2000:]
-    return json.loads(result.stdout.strip().splitlines()[-1])
+    return Parity(process, stdout, stderr)
+
+
+def finish_parity(parity: Parity) -> dict:
+    try:
+        parity.process.wait(timeout=900)
+    except subprocess.TimeoutExpired:
+        parity.process.kill()
+        raise
+    parity.stdout.seek(0)
+    parity.stderr.seek(0)
+    assert parity.process.returncode == 0, parity.stderr.read()[-2000:]
+    return json.loads(parity.stdout.read().strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def parity_processes():
+    """One subprocess per task, by task; whatever a stopped session left running is killed."""
+    processes: dict[str, Parity] = {}
+    yield processes
+    for parity in processes.values():
+        if parity.process.poll() is None:
+            parity.process.kill()
+            parity.process.wait()
+        parity.stdout.close()
+        parity.stderr.close()
+
+
+@pytest.fixture
+def parity_report(request, parity_processes):
+    """The report of this test's task. The next selected task's subprocess starts beside it: each
+    spends most of its time compiling one float64 step (about 40 s of one core on a CPU), so two at
+    once keep a second core busy."""
+    selected = [
+        item.callspec.params["task"]
+        for item in request.session.items
+        if getattr(item, "originalname", None) == request.node.originalname
+    ]
+    task = request.node.callspec.params["task"]
+    following = selected[selected.index(task) + 1 :]
+    for name in [task, *following[:1]]:
+        if name not in parity_processes:
+            parity_processes[name] = start_parity(name)
+    return finish_parity(parity_processes[task])
 
 
 @pytest.mark.parametrize(
     "task", [pytest.param(t, marks=pytest.mark.slow) if t in SLOW else t for t in TOLERANCES]
 )
-def test_steps_match_gymnasium(task):
+def test_steps_match_gymnasium(task, parity_report):
     tol = TOLERANCES[task]
-    report = run_parity(task, STEPS)
+    report = parity_report
     assert report["x64"]
     kinds = {run["kind"] for run in report["runs"]}
     assert "reset" in kinds
