@@ -69,16 +69,12 @@ def put_like(mj_model, reference, mj_data):
     """`mj_data` moved to MJX with the dtypes of `reference`, an MJX Data of the same model.
 
     `compare` compiles the step once, for the env's own state (about 40 s on a CPU), and runs it on
-    both. Two things differ otherwise: under float64 `mjx.put_data` gives the contacts' geom ids as
-    int32 where the env's state holds int64 (small integers: the cast changes no value), and its
-    arrays are committed to a device where the env's are not, which a jit call compiles for apart."""
+    both; under float64 `mjx.put_data` gives the contacts' geom ids as int32 where the env's state
+    holds int64 (small integers: the cast changes no value)."""
     import jax
-    import jax.numpy as jnp
     from mujoco import mjx
 
-    put = mjx.put_data(mj_model, mj_data)
-    # Through NumPy: a new array from host data is uncommitted, like the env's.
-    return jax.tree.map(lambda ref, x: jnp.asarray(np.asarray(x), dtype=ref.dtype), reference, put)
+    return jax.tree.map(lambda ref, x: x.astype(ref.dtype), reference, mjx.put_data(mj_model, mj_data))
 
 
 def gymnasium_env(task: str, solver=None):
@@ -169,12 +165,7 @@ def compare(task: str, starts: int, steps: int, seed: int, project_solver: bool 
                 nudged_obs_err=nudged_obs_err,
             )
         )
-    return dict(
-        task=task,
-        x64=bool(jax.config.jax_enable_x64),
-        project_solver=project_solver,
-        runs=runs,
-    )
+    return dict(task=task, x64=bool(jax.config.jax_enable_x64), project_solver=project_solver, runs=runs)
 
 
 def main() -> None:
