@@ -494,7 +494,7 @@ def _train(
                         total=env_steps_after(schedule.num_chunks),
                         completed=env_steps_after(chunk),
                         rate=0.0,
-                        last=last_return,
+                        last=_return_text(last_return),
                     )
                     while chunk < schedule.num_chunks and not stop_request.signal_name:
                         if should_stop is not None and should_stop(chunk):
@@ -536,7 +536,9 @@ def _train(
                         final_fused = fused is not None and chunk == schedule.num_chunks
                         if due and saved_chunk != chunk and not final_fused:
                             save(chunk)
-                        progress.update(task, completed=env_steps_after(chunk), rate=rate, last=last_return)
+                        progress.update(
+                            task, completed=env_steps_after(chunk), rate=rate, last=_return_text(last_return)
+                        )
                     # The end of a fused run (or a should_stop): the evaluations under way are stepped
                     # to their end. A stop signal leaves them to the resumed run.
                     ending = chunk == schedule.num_chunks or stop_request.signal_name == "request"
@@ -545,7 +547,7 @@ def _train(
                         control = fused.control(chunk, eval_keys(chunk), False, env_steps_after(chunk))
                         carry, _ = trainer.train_chunk(carry, control)
                         last_return = log_finished(last_return)
-                        progress.update(task, last=last_return)
+                        progress.update(task, last=_return_text(last_return))
                 if saved_chunk != chunk:
                     save(chunk)
             except guard.DivergenceError as e:
@@ -585,13 +587,19 @@ def _train(
     return RunResult(run_dir, [int(s) for s in history_steps], returns.T, carry, stop_request.signal_name)
 
 
+def _return_text(value: float) -> str:
+    """The progress bar's last evaluation return; a dash until the first evaluation is over (a fused
+    run's first rows come some chunks after its start)."""
+    return "-" if np.isnan(value) else f"{value:.1f}"
+
+
 def _progress(console: Console) -> Progress:
     return Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         TextColumn("{task.completed:,.0f}/{task.total:,.0f} steps"),
         TextColumn("{task.fields[rate]:,.0f} steps/s"),
-        TextColumn("return {task.fields[last]:.1f}"),
+        TextColumn("return {task.fields[last]}"),
         TimeElapsedColumn(),
         TextColumn("ETA"),
         TimeRemainingColumn(),

@@ -172,3 +172,9 @@ def test_a_stop_while_the_last_evaluations_finish_resumes_to_log_them(reference,
     assert second.stopped_by is None
     assert runs.progress_rows(run_dir) == runs.progress_rows(reference.run_dir)
     runs.assert_trees_equal(second.carry, reference.carry)
+
+
+def test_the_progress_bar_shows_a_dash_until_the_first_evaluation_is_over():
+    # A fused run's first row comes chunks after its start; until then the bar showed "return nan".
+    assert run._return_text(float("nan")) == "-"
+    assert run._return_text(-12.345) == "-12.3"
