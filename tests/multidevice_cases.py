@@ -172,7 +172,7 @@ def checkpoint(run_dir: str) -> dict:
     from rich.console import Console
 
     from sac_jax import run
-    from tests import runs
+    from tests import run_helpers as runs
 
     quiet = Console(stderr=True, quiet=True)
     run.start(runs.config(run_dir, total_steps=2000), console=quiet, should_stop=lambda chunk: chunk == 1)
@@ -199,7 +199,7 @@ def distributed(run_dir: str, coordinator: str, processes: str, process_id: str)
     from rich.console import Console
 
     from sac_jax import run
-    from tests import runs
+    from tests import run_helpers as runs
 
     if int(processes) > 1:
         jax.distributed.initialize(coordinator, int(processes), int(process_id))

@@ -7,7 +7,7 @@ import subprocess
 import sys
 
 import pytest
-from runs import ROOT, progress_rows  # noqa: E402
+from run_helpers import ROOT, progress_rows  # noqa: E402
 
 from sac_jax import presets
 from sac_jax.validation import validate

@@ -9,7 +9,7 @@ import json
 import os
 
 import pytest
-import runs
+import run_helpers as runs
 from rich.console import Console
 
 import train

@@ -12,7 +12,7 @@ import signal
 import jax
 import numpy as np
 import pytest
-import runs
+import run_helpers as runs
 from rich.console import Console
 
 import envs

@@ -8,7 +8,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 import pytest
-import runs
+import run_helpers as runs
 from rich.console import Console
 
 from sac_jax import checkpoint, guard, loop, run

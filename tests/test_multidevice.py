@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 import pytest
-import runs
+import run_helpers as runs
 
 from sac_jax import validation
 from sac_jax.config import SACConfig, TrainConfig

@@ -9,7 +9,7 @@ import sys
 import jax
 import numpy as np
 import pytest
-import runs
+import run_helpers as runs
 from rich.console import Console
 
 import envs

@@ -18,7 +18,7 @@ import sys
 import time
 
 import pytest
-import runs
+import run_helpers as runs
 from rich.console import Console
 
 from sac_jax import checkpoint, run
