@@ -24,7 +24,6 @@ import sys
 import time
 
 import jax
-import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -33,7 +32,7 @@ import envs  # noqa: E402
 from sac_jax.agent import make_agent  # noqa: E402
 from sac_jax.config import SACConfig, TrainConfig  # noqa: E402
 from sac_jax.loop import make_trainer, seed_keys  # noqa: E402
-from sac_jax.replay import Transition  # noqa: E402
+from sac_jax.replay import random_transitions  # noqa: E402
 
 # Brax's published SAC hopper setting (its training notebook), applied to Ant.
 BRAX_SETTING = dict(
@@ -125,14 +124,7 @@ def bench_update(batch_size: int = 256, hidden=(256, 256), updates: int = 1000, 
     obs_size, action_size = 27, 8  # Ant's sizes
     agent = make_agent(SACConfig(hidden_sizes=hidden, batch_size=batch_size), obs_size, action_size)
     key = jax.random.PRNGKey(0)
-    k = jax.random.split(key, 5)
-    batches = Transition(
-        obs=jax.random.normal(k[0], (updates, batch_size, obs_size)),
-        action=jax.random.uniform(k[1], (updates, batch_size, action_size), minval=-1, maxval=1),
-        reward=jax.random.normal(k[2], (updates, batch_size)),
-        next_obs=jax.random.normal(k[3], (updates, batch_size, obs_size)),
-        terminal=jnp.zeros((updates, batch_size)),
-    )
+    batches = random_transitions(key, (updates, batch_size), obs_size, action_size)
 
     @jax.jit
     def many(state, batches, key):

@@ -36,7 +36,7 @@ from throughput import commit, device_name, write_rows  # noqa: E402
 
 from sac_jax.agent import make_agent  # noqa: E402
 from sac_jax.config import SACConfig  # noqa: E402
-from sac_jax.replay import Transition  # noqa: E402
+from sac_jax.replay import random_transitions  # noqa: E402
 
 # HLO instructions that do not launch a kernel of their own.
 FREE_OPCODES = {
@@ -97,17 +97,6 @@ def while_body_ops(hlo_text: str) -> dict[str, int]:
     return max((launched_ops(comps[b]) for b in bodies if b in comps), key=lambda c: sum(c.values()))
 
 
-def random_batches(key, updates: int, batch_size: int, obs_size: int, action_size: int) -> Transition:
-    k = jax.random.split(key, 5)
-    return Transition(
-        obs=jax.random.normal(k[0], (updates, batch_size, obs_size)),
-        action=jax.random.uniform(k[1], (updates, batch_size, action_size), minval=-1, maxval=1),
-        reward=jax.random.normal(k[2], (updates, batch_size)),
-        next_obs=jax.random.normal(k[3], (updates, batch_size, obs_size)),
-        terminal=jnp.zeros((updates, batch_size)),
-    )
-
-
 def scanned_updates(
     config: SACConfig,
     obs_size: int,
@@ -125,7 +114,8 @@ def scanned_updates(
         return jax.lax.scan(lambda s, x: agent.update(s, *x), state, xs, unroll=unroll)
 
     def inputs(key):
-        return agent.init(key), random_batches(key, updates, config.batch_size, obs_size, action_size), key
+        batches = random_transitions(key, (updates, config.batch_size), obs_size, action_size)
+        return agent.init(key), batches, key
 
     if seeds is None:
         state, batches, key = inputs(jax.random.PRNGKey(0))

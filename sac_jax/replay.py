@@ -45,6 +45,22 @@ def transition_spec(obs_size: int, action_size: int) -> Transition:
     )
 
 
+def random_transitions(
+    key: jax.Array, shape: tuple[int, ...], obs_size: int, action_size: int, terminal_rate: float = 0.0
+) -> Transition:
+    """Transitions of random values with leading dimensions `shape`, to time or test the update
+    without an environment: observations and rewards standard normal, actions uniform in [-1, 1],
+    each transition terminal with probability `terminal_rate`."""
+    k = jax.random.split(key, 5)
+    return Transition(
+        obs=jax.random.normal(k[0], (*shape, obs_size)),
+        action=jax.random.uniform(k[1], (*shape, action_size), minval=-1, maxval=1),
+        reward=jax.random.normal(k[2], shape),
+        next_obs=jax.random.normal(k[3], (*shape, obs_size)),
+        terminal=(jax.random.uniform(k[4], shape) < terminal_rate).astype(jnp.float32),
+    )
+
+
 def init(capacity: int, example: Transition, limit: jax.Array | int | None = None) -> ReplayState:
     """An empty buffer of `capacity` rows, of which only the first `limit` are used (all when None)."""
     data = jax.tree.map(lambda x: jnp.zeros((capacity, *x.shape), x.dtype), example)

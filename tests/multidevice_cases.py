@@ -23,16 +23,9 @@ OBS, ACT, BATCH = 5, 2, 32
 
 
 def _batch(key, batch=BATCH):
-    from sac_jax.replay import Transition
+    from sac_jax.replay import random_transitions
 
-    k = jax.random.split(key, 5)
-    return Transition(
-        obs=jax.random.normal(k[0], (batch, OBS)),
-        action=jax.random.uniform(k[1], (batch, ACT), minval=-1, maxval=1),
-        reward=jax.random.normal(k[2], (batch,)),
-        next_obs=jax.random.normal(k[3], (batch, OBS)),
-        terminal=(jax.random.uniform(k[4], (batch,)) < 0.2).astype(jnp.float32),
-    )
+    return random_transitions(key, (batch,), OBS, ACT, terminal_rate=0.2)
 
 
 def _assert_close(a, b, rtol=1e-5, atol=1e-6) -> None:

@@ -11,21 +11,14 @@ import pytest
 from sac_jax import distributions, losses
 from sac_jax.agent import make_agent
 from sac_jax.config import SACConfig
-from sac_jax.replay import Transition
+from sac_jax.replay import random_transitions
 
 OBS, ACT, BATCH = 5, 2, 32
 CONFIG = SACConfig(hidden_sizes=(16, 16), batch_size=BATCH)
 
 
 def make_batch(key, batch=BATCH):
-    k = jax.random.split(key, 5)
-    return Transition(
-        obs=jax.random.normal(k[0], (batch, OBS)),
-        action=jax.random.uniform(k[1], (batch, ACT), minval=-1, maxval=1),
-        reward=jax.random.normal(k[2], (batch,)),
-        next_obs=jax.random.normal(k[3], (batch, OBS)),
-        terminal=(jax.random.uniform(k[4], (batch,)) < 0.2).astype(jnp.float32),
-    )
+    return random_transitions(key, (batch,), OBS, ACT, terminal_rate=0.2)
 
 
 @pytest.fixture
