@@ -15,7 +15,8 @@ For each: microseconds per update of a scan of `--updates` pure updates (twin Q,
 256 x 256, Ant's sizes) at batch 256 with one seed, and at batch 512 (Brax's SAC setting) with one
 seed and with 8 seeds vmapped in one program (issue 5's target 3), and the time to set them up
 (initial states, random batches) and compile them.
-Prints a table last and writes JSON to benchmarks/results/.
+Prints a table last; the JSON under benchmarks/results/ is rewritten after every variant, so a job
+stopped at its time limit keeps the variants it finished.
 """
 
 from __future__ import annotations
@@ -127,6 +128,9 @@ def main() -> None:
         return
     updates = 10 if args.quick else args.updates
 
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from throughput import commit, write_rows
+
     rows, errors = [], {}
     for name in args.variants:
         variant_rows, error = run_variant(name, updates, args.timeout)
@@ -137,13 +141,11 @@ def main() -> None:
             f"{name}: {len(variant_rows)} of {len(SHAPES)} measurements{'; ' + error if error else ''}",
             flush=True,
         )
-
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from throughput import commit, write_rows
-
-    device = rows[0]["device"] if rows else "unknown"
-    meta = dict(device=device, commit=commit(), updates=updates, quick=args.quick, errors=errors)
-    path = write_rows(args.out, "update_levers", meta, rows, "-quick" if args.quick else "")
+        # Rewritten after every variant, so a job stopped at its time limit keeps what it measured.
+        if rows or name == args.variants[-1]:
+            device = rows[0]["device"] if rows else "unknown"
+            meta = dict(device=device, commit=commit(), updates=updates, quick=args.quick, errors=errors)
+            path = write_rows(args.out, "update_levers", meta, rows, "-quick" if args.quick else "")
 
     print(f"\nus per update on {device} (commit {meta['commit']}, {updates} updates per scan)")
     print(f"written to {path}")
