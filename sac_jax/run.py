@@ -40,7 +40,6 @@ from sac_jax.loop import Carry, ChunkControl, Trainer, agent_keys, make_trainer,
 from sac_jax.plotting import plot_curves, read_curve
 from sac_jax.validation import ConfigError, check_new_dir, validate
 
-# Fields that a resumed run may change: they set where the run ends, not what it computes.
 # Fields that a resumed run may change: they set where the run ends, or on how many devices it
 # runs (a checkpoint is stored in its device-independent form; see `load_run`).
 RESUMABLE_CHANGES = ("total_steps", "devices")
@@ -355,19 +354,7 @@ def _train(
     eval_key = jax.random.PRNGKey(config.seed + 1_000_003)
     chunk_env_steps = schedule.chunk_steps * config.num_envs
     checkpoint_chunks = max(1, math.ceil(config.checkpoint_every / chunk_env_steps))
-    buffer_gib = resources.tree_bytes(job.carry_shapes.buffer) / 2**30
-    agents = f"{config.num_seeds} seed(s)"
-    replay_rows = f"{config.buffer_size:,}"
-    if config.variants:
-        field, values = config.variants
-        agents = f"{config.num_variants} variants ({field} {' / '.join(map(str, values))}) x {agents}"
-    if config.buffer_sizes:
-        replay_rows = f"{' / '.join(f'{b:,}' for b in config.buffer_sizes)} (arrays of {replay_rows})"
-    console.print(
-        f"[bold]{config.env}[/]: obs {trainer.obs_size}, actions {trainer.action_size}, "
-        f"{agents} x {config.num_envs} envs, replay {replay_rows} "
-        f"transitions = {buffer_gib:.3f} GiB on {_devices(config, trainer)}; run dir {run_dir}"
-    )
+    console.print(_describe(job, run_dir))
 
     def env_steps_after(chunk: int) -> int:
         return schedule.env_steps_after(chunk, config.num_envs)
@@ -551,22 +538,11 @@ def _train(
                 if saved_chunk != chunk:
                     save(chunk)
             except guard.DivergenceError as e:
-                if saved_chunk is None:
-                    kept = "no checkpoint had been written yet"
-                else:
-                    kept = f"the last good checkpoint ({env_steps_after(saved_chunk):,} env steps) is kept"
-                raise DivergedError(
-                    f"{e}; the run stopped and {kept} in {run_dir}; lower the learning rates or "
-                    "--reward-scale, or start again with another seed"
-                ) from None
+                saved_steps = None if saved_chunk is None else env_steps_after(saved_chunk)
+                raise _diverged(e, saved_steps, run_dir) from None
             finally:
                 logger.flush()
-                progress_csv = os.path.join(log_dir, "progress.csv")
-                curves = [(config.env, progress_csv)]
-                if config.variants:  # one curve per variant
-                    field, values = config.variants
-                    curves = [(f"{field} {v}", progress_csv, (field, v)) for v in values]
-                plot_curves(curves, os.path.join(log_dir, "curve.png"), title=config.env)
+                _plot(config, log_dir)
 
     except KeyboardInterrupt:
         if saved_chunk is None:
@@ -585,6 +561,46 @@ def _train(
         console.print(f"done: {steps_done:,} env steps in {elapsed():.1f} s; results in {run_dir}")
     history_steps, returns = read_curve(os.path.join(log_dir, "progress.csv"))
     return RunResult(run_dir, [int(s) for s in history_steps], returns.T, carry, stop_request.signal_name)
+
+
+def _describe(job: _Job, run_dir: str) -> str:
+    """The run's first line: the task, the agents, the replay's size and where it all runs."""
+    config, trainer = job.config, job.trainer
+    buffer_gib = resources.tree_bytes(job.carry_shapes.buffer) / 2**30
+    agents = f"{config.num_seeds} seed(s)"
+    replay_rows = f"{config.buffer_size:,}"
+    if config.variants:
+        field, values = config.variants
+        agents = f"{config.num_variants} variants ({field} {' / '.join(map(str, values))}) x {agents}"
+    if config.buffer_sizes:
+        replay_rows = f"{' / '.join(f'{b:,}' for b in config.buffer_sizes)} (arrays of {replay_rows})"
+    return (
+        f"[bold]{config.env}[/]: obs {trainer.obs_size}, actions {trainer.action_size}, "
+        f"{agents} x {config.num_envs} envs, replay {replay_rows} "
+        f"transitions = {buffer_gib:.3f} GiB on {_devices(config, trainer)}; run dir {run_dir}"
+    )
+
+
+def _diverged(error: guard.DivergenceError, saved_steps: int | None, run_dir: str) -> DivergedError:
+    """The divergence guard's finding, with what was kept and what to try next."""
+    if saved_steps is None:
+        kept = "no checkpoint had been written yet"
+    else:
+        kept = f"the last good checkpoint ({saved_steps:,} env steps) is kept"
+    return DivergedError(
+        f"{error}; the run stopped and {kept} in {run_dir}; lower the learning rates or "
+        "--reward-scale, or start again with another seed"
+    )
+
+
+def _plot(config: TrainConfig, log_dir: str) -> None:
+    """curve.png from progress.csv: one curve, or one per variant."""
+    progress_csv = os.path.join(log_dir, "progress.csv")
+    curves = [(config.env, progress_csv)]
+    if config.variants:
+        field, values = config.variants
+        curves = [(f"{field} {v}", progress_csv, (field, v)) for v in values]
+    plot_curves(curves, os.path.join(log_dir, "curve.png"), title=config.env)
 
 
 def _return_text(value: float) -> str:
