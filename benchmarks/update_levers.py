@@ -10,6 +10,7 @@ XLA reads its flags once per process, so every variant runs in a child process o
                  over updates can run as one graph
   tf32           matmuls in TensorFloat-32 instead of the caller's precision
   unroll-4       the scan over updates unrolled 4 times (fewer loop iterations, fusion across updates)
+  shared-forward one policy pass over [s; s'] instead of two (SACConfig.shared_actor_forward)
   no-graphs      XLA's command buffers (CUDA graphs) off: what the default ones already save
 For each: microseconds per update of a scan of `--updates` pure updates (twin Q, tuned alpha, hidden
 256 x 256, Ant's sizes) at batch 256 with one seed, and at batch 512 (Brax's SAC setting) with one
@@ -27,19 +28,28 @@ import os
 import subprocess
 import sys
 import time
+from typing import NamedTuple
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 COMMAND_BUFFERS = "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN"
+
+
+class Variant(NamedTuple):
+    env: dict = {}  # environment variables set for its process
+    unroll: int = 1  # of the scan over updates
+    sac: dict = {}  # SACConfig fields changed from their defaults
+
+
 # In the order they run: the likeliest to matter first, so that a job cut short still answers them.
 VARIANTS = {
-    "baseline": ({}, 1),
-    "while-graphs": (
-        {"XLA_FLAGS": f"--xla_gpu_enable_command_buffer={COMMAND_BUFFERS},WHILE,CONDITIONAL"},
-        1,
+    "baseline": Variant(),
+    "while-graphs": Variant(
+        env={"XLA_FLAGS": f"--xla_gpu_enable_command_buffer={COMMAND_BUFFERS},WHILE,CONDITIONAL"}
     ),
-    "tf32": ({"JAX_DEFAULT_MATMUL_PRECISION": "tensorfloat32"}, 1),
-    "unroll-4": ({}, 4),
-    "no-graphs": ({"XLA_FLAGS": "--xla_gpu_enable_command_buffer="}, 1),
+    "shared-forward": Variant(sac={"shared_actor_forward": True}),
+    "tf32": Variant(env={"JAX_DEFAULT_MATMUL_PRECISION": "tensorfloat32"}),
+    "unroll-4": Variant(unroll=4),
+    "no-graphs": Variant(env={"XLA_FLAGS": "--xla_gpu_enable_command_buffer="}),
 }
 # (batch size, seeds) of each measurement
 SHAPES = ((256, 1), (512, 1), (512, 8))
@@ -55,7 +65,7 @@ def child_env(overrides: dict) -> dict:
     return env
 
 
-def measure(batch_size: int, seeds: int, updates: int, unroll: int) -> dict:
+def measure(batch_size: int, seeds: int, updates: int, variant: Variant) -> dict:
     """Microseconds per update (of all seeds at once) of a compiled scan over `updates` updates."""
     sys.path.insert(0, ROOT)
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -64,7 +74,8 @@ def measure(batch_size: int, seeds: int, updates: int, unroll: int) -> dict:
     from sac_jax.config import SACConfig
 
     start = time.perf_counter()
-    compiled, (_, *args) = scanned_updates(SACConfig(batch_size=batch_size), 27, 8, updates, seeds, unroll)
+    config = SACConfig(batch_size=batch_size, **variant.sac)
+    compiled, (_, *args) = scanned_updates(config, 27, 8, updates, seeds, variant.unroll)
     setup_s = time.perf_counter() - start
     seconds = median_time(compiled, *args)
     return dict(
@@ -79,7 +90,7 @@ def run_child(args) -> None:
     import jax
 
     for batch_size, seeds in SHAPES:
-        row = measure(batch_size, seeds, args.updates, args.unroll)
+        row = measure(batch_size, seeds, args.updates, VARIANTS[args.variant])
         row.update(
             device=getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform),
             precision=jax.config.jax_default_matmul_precision,
@@ -91,12 +102,12 @@ def run_child(args) -> None:
 def run_variant(name: str, updates: int, timeout_s: int) -> tuple[list[dict], str]:
     """The variant's rows, and an error line where its process failed (rows measured before the
     failure are kept)."""
-    overrides, unroll = VARIANTS[name]
+    variant = VARIANTS[name]
     command = [sys.executable, os.path.abspath(__file__), "--child", "--updates", str(updates)]
-    command += ["--unroll", str(unroll)]
+    command += ["--variant", name]
     try:
         done = subprocess.run(
-            command, env=child_env(overrides), capture_output=True, text=True, timeout=timeout_s
+            command, env=child_env(variant.env), capture_output=True, text=True, timeout=timeout_s
         )
         output, error = done.stdout, "" if done.returncode == 0 else f"exit {done.returncode}"
         stderr = done.stderr
@@ -108,7 +119,7 @@ def run_variant(name: str, updates: int, timeout_s: int) -> tuple[list[dict], st
     ]
     if error and stderr.strip():
         error += ": " + stderr.strip().splitlines()[-1][:200]
-    return [dict(variant=name, unroll=unroll, **row) for row in rows], error
+    return [dict(variant=name, unroll=variant.unroll, **variant.sac, **row) for row in rows], error
 
 
 def main() -> None:
@@ -121,7 +132,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="tiny sizes, for a CPU check")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
-    parser.add_argument("--unroll", type=int, default=1, help=argparse.SUPPRESS)
+    parser.add_argument("--variant", default="baseline", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
         run_child(args)
@@ -150,7 +161,7 @@ def main() -> None:
     print(f"\nus per update on {device} (commit {meta['commit']}, {updates} updates per scan)")
     print(f"written to {path}")
     header = "".join(f"{f'b{b} x{s}':>12}" for b, s in SHAPES)
-    print(f"{'variant':14}{header}{'8 / 1 seeds':>13}{'set-up+compile s':>18}")
+    print(f"{'variant':16}{header}{'8 / 1 seeds':>13}{'set-up+compile s':>18}")
     for name in args.variants:
         by_shape = {(r["batch_size"], r["seeds"]): r for r in rows if r["variant"] == name}
         cells = "".join(
@@ -160,7 +171,7 @@ def main() -> None:
         one, eight = by_shape.get((512, 1)), by_shape.get((512, 8))
         ratio = f"{eight['us_per_update'] / one['us_per_update']:.2f}x" if one and eight else "-"
         setup_s = sum(r["setup_and_compile_s"] for r in by_shape.values())
-        print(f"{name:14}{cells}{ratio:>13}{setup_s:>18.1f}{'  ' + errors[name] if name in errors else ''}")
+        print(f"{name:16}{cells}{ratio:>13}{setup_s:>18.1f}{'  ' + errors[name] if name in errors else ''}")
 
 
 if __name__ == "__main__":

@@ -182,7 +182,19 @@ def make_agent(
         alpha = jnp.exp(state.log_alpha)
 
         # 1. Critic.
-        next_loc, next_log_std = actor.apply(state.actor_params, next_obs)
+        if config.shared_actor_forward:
+            # One forward pass over [s; s'] serves the target here and the actor loss in step 2
+            # (both use the policy before this step); its vjp gives the actor's gradient from the
+            # s half, the s' half's cotangent being zero.
+            rows = obs.shape[0]
+            (loc, log_std), actor_vjp = jax.vjp(
+                lambda params: actor.apply(params, jnp.concatenate([obs, next_obs])),
+                local(state.actor_params),
+            )
+            loc, next_loc = loc[:rows], loc[rows:]
+            log_std, next_log_std = log_std[:rows], log_std[rows:]
+        else:
+            next_loc, next_log_std = actor.apply(state.actor_params, next_obs)
         next_action, next_log_prob = distributions.sample_and_log_prob(
             next_loc, next_log_std, key_next, noise
         )
@@ -205,17 +217,28 @@ def make_agent(
         critic_params = optax.apply_updates(state.critic_params, critic_updates)
 
         # 2. Actor, against the updated critics.
-        (actor_loss, log_prob), actor_grads = jax.value_and_grad(losses.actor_loss, has_aux=True)(
-            local(state.actor_params),
-            actor.apply,
-            critic_params,
-            critic.apply,
-            obs,
-            alpha,
-            key_actor,
-            config.policy_l2,
-            noise=noise,
-        )
+        if config.shared_actor_forward:
+            (actor_loss, log_prob), (loc_grad, log_std_grad) = jax.value_and_grad(
+                losses.policy_loss, argnums=(0, 1), has_aux=True
+            )(loc, log_std, critic_params, critic.apply, obs, alpha, key_actor, config.policy_l2, noise=noise)
+            (actor_grads,) = actor_vjp(
+                (
+                    jnp.concatenate([loc_grad, jnp.zeros_like(next_loc)]),
+                    jnp.concatenate([log_std_grad, jnp.zeros_like(next_log_std)]),
+                )
+            )
+        else:
+            (actor_loss, log_prob), actor_grads = jax.value_and_grad(losses.actor_loss, has_aux=True)(
+                local(state.actor_params),
+                actor.apply,
+                critic_params,
+                critic.apply,
+                obs,
+                alpha,
+                key_actor,
+                config.policy_l2,
+                noise=noise,
+            )
         actor_grads = across(actor_grads)
         actor_updates, actor_opt_state = actor_opt.update(
             actor_grads, state.actor_opt_state, state.actor_params

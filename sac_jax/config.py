@@ -35,6 +35,10 @@ class SACConfig:
     flatten_optimizer: bool = False
     """Run each network's optimiser on one flat vector of all its parameters (optax.flatten): the
     same arithmetic in fewer, larger kernels. Changes the layout of optimiser states in checkpoints."""
+    shared_actor_forward: bool = False
+    """Twin-Q update: run the policy once on [s; s'] (one batch of 2 x batch_size) for both the
+    target's a' ~ pi(.|s') and the actor loss at s, instead of twice: the same arithmetic in fewer,
+    larger kernels, at the price of an actor backward pass over both halves (half of it zeros)."""
     actor_lr: float = 3e-4
     """Learning rate of the policy."""
     critic_lr: float = 3e-4

@@ -82,6 +82,23 @@ def actor_loss(
     Returns (loss, log_prob of a~).
     """
     loc, log_std = actor_apply(actor_params, obs)
+    return policy_loss(loc, log_std, critic_params, critic_apply, obs, alpha, key, l2, first_q_only, noise)
+
+
+def policy_loss(
+    loc: jax.Array,
+    log_std: jax.Array,
+    critic_params,
+    critic_apply: CriticApply,
+    obs: jax.Array,
+    alpha: jax.Array,
+    key: jax.Array,
+    l2: float = 0.0,
+    first_q_only: bool = False,
+    noise: distributions.Noise = jax.random.normal,
+) -> tuple[jax.Array, jax.Array]:
+    """`actor_loss` as a function of the policy's outputs at `obs` (pre-tanh mean and log-std), for
+    an update that runs the policy's forward pass itself and pulls the gradient back through it."""
     action, log_prob = distributions.sample_and_log_prob(loc, log_std, key, noise)
     q = critic_apply(jax.lax.stop_gradient(critic_params), obs, action)
     q_pi = q[..., 0] if first_q_only else jnp.min(q, axis=-1)

@@ -43,9 +43,14 @@ def update() -> dict:
     n = jax.device_count()
     mesh = Mesh(np.array(jax.devices()), ("data",))
     out = {}
-    for algorithm in ("twin_q", "value"):
+    cases = {"twin_q": ("twin_q", False), "value": ("value", False), "twin_q-shared": ("twin_q", True)}
+    for name, (algorithm, shared) in cases.items():
         config = SACConfig(
-            hidden_sizes=(16, 16), batch_size=BATCH, algorithm=algorithm, normalize_observations=True
+            hidden_sizes=(16, 16),
+            batch_size=BATCH,
+            algorithm=algorithm,
+            normalize_observations=True,
+            shared_actor_forward=shared,
         )
         sharded = make_agent(config, OBS, ACT, axis_name="data")
         reference = make_agent(config, OBS, ACT, noise_shards=n)
@@ -63,7 +68,7 @@ def update() -> dict:
         start = reference.init(jax.random.PRNGKey(0)).actor_params
         moved = jax.tree.map(lambda a, b: float(jnp.max(jnp.abs(a - b))), state_1.actor_params, start)
         assert max(jax.tree.leaves(moved)) > 1e-4, moved
-        out[algorithm] = float(metrics_n["critic_loss"])
+        out[name] = float(metrics_n["critic_loss"])
     return out
 
 

@@ -217,3 +217,21 @@ def test_flattened_optimizer_computes_the_same_updates(algorithm, key):
 
     for a, b in zip(jax.tree.leaves(run(per_leaf)), jax.tree.leaves(run(flat)), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("policy_l2", [0.0, 1e-3])
+def test_shared_actor_forward_computes_the_same_updates(policy_l2, key):
+    """One policy pass over [s; s'] with its vjp gives the two passes' targets and gradients."""
+    config = dataclasses.replace(CONFIG, policy_l2=policy_l2)
+    two_passes = make_agent(config, OBS, ACT)
+    one_pass = make_agent(dataclasses.replace(config, shared_actor_forward=True), OBS, ACT)
+    batches = jax.vmap(make_batch)(jax.random.split(key, 5))
+    keys = jax.random.split(key, 5)
+
+    def run(agent):
+        return jax.lax.scan(lambda s, xs: agent.update(s, *xs), agent.init(key), (batches, keys))
+
+    reference, changed = run(two_passes), run(one_pass)
+    assert not leaves_equal(reference[0].actor_params, two_passes.init(key).actor_params)
+    for a, b in zip(jax.tree.leaves(reference), jax.tree.leaves(changed), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)

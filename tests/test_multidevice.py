@@ -38,9 +38,10 @@ def run_case(case: str, *args: str, devices: int = 4, env: dict | None = None, t
 
 
 def test_update_on_four_devices_is_the_update_of_the_global_batch():
-    """Both algorithms, three updates: every parameter, Adam moment and metric within rtol 1e-5."""
+    """Both algorithms (twin-Q also with one policy pass over [s; s']), three updates: every
+    parameter, Adam moment and metric within rtol 1e-5."""
     losses = run_case("update")
-    assert set(losses) == {"twin_q", "value"}
+    assert set(losses) == {"twin_q", "value", "twin_q-shared"}
 
 
 @pytest.mark.parametrize("mode, sampling", [("data", "uniform"), ("data", "ere"), ("seeds", "uniform")])
