@@ -423,22 +423,10 @@ def make_trainer(
         return scan_chunk(carry, lambda c, index: fused_step(c, control, index))
 
     def evaluate_one(carry: Carry, key: jax.Array) -> EvalResult:
-        state = jax.vmap(episode_env.reset)(jax.random.split(key, config.eval_episodes))
+        def policy(obs: jax.Array) -> jax.Array:
+            return agent.act_deterministic(carry.sac, obs)
 
-        def step(c, _):
-            state, alive, total, length = c
-            action = agent.act_deterministic(carry.sac, state.obs)
-            state = jax.vmap(episode_env.step)(state, action)
-            total = total + jnp.where(alive, state.reward, 0.0)
-            length = length + alive.astype(jnp.int32)
-            alive = alive & (state.done == 0)
-            return (state, alive, total, length), None
-
-        alive = jnp.ones((config.eval_episodes,), bool)
-        zeros = jnp.zeros((config.eval_episodes,), jnp.float32)
-        init = (state, alive, zeros, zeros.astype(jnp.int32))
-        (_, _, total, length), _ = jax.lax.scan(step, init, None, length=config.episode_length)
-        return EvalResult(total, length)
+        return run_episodes(episode_env, policy, key, config.eval_episodes, config.episode_length)
 
     common = dict(
         agent=agent, schedule=schedule, obs_size=obs_size, action_size=action_size, eval_slots=slots
@@ -464,6 +452,37 @@ def make_trainer(
         )
     else:
         train_chunk = jax.vmap(train_chunk_one, axis_name=AGENTS)
+    return _compiled(config, devices, init, prefill, train_chunk, evaluate, common)
+
+
+def run_episodes(
+    env: Env, policy: Callable[[jax.Array], jax.Array], key: jax.Array, episodes: int, steps: int
+) -> EvalResult:
+    """`episodes` episodes of `env` from resets drawn from `key`, each action `policy(obs)` of the
+    whole batch, for `steps` steps; an episode's return and length stop counting where it ends."""
+    state = jax.vmap(env.reset)(jax.random.split(key, episodes))
+
+    def step(c, _):
+        state, alive, total, length = c
+        state = jax.vmap(env.step)(state, policy(state.obs))
+        total = total + jnp.where(alive, state.reward, 0.0)
+        length = length + alive.astype(jnp.int32)
+        alive = alive & (state.done == 0)
+        return (state, alive, total, length), None
+
+    alive = jnp.ones((episodes,), bool)
+    zeros = jnp.zeros((episodes,), jnp.float32)
+    init = (state, alive, zeros, zeros.astype(jnp.int32))
+    (_, _, total, length), _ = jax.lax.scan(step, init, None, length=steps)
+    return EvalResult(total, length)
+
+
+def _compiled(
+    config: TrainConfig, devices: list, init, prefill, train_chunk, evaluate, common: dict
+) -> Trainer:
+    """The Trainer of the agent-vmapped functions: jitted on one device, with the leading agent
+    axis split over the devices in seeds mode, and each function under shard_map in data mode."""
+    fused = config.fused_eval
     if len(devices) == 1:
         return Trainer(
             init=jax.jit(init),
@@ -485,7 +504,7 @@ def make_trainer(
             mesh=mesh,
             **common,
         )
-    specs = carry_specs(prioritized, fused)
+    specs = carry_specs(config.replay_sampling == "per", fused)
 
     def sharded(f, in_specs, out_specs, **jit_options):
         return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=in_specs, out_specs=out_specs), **jit_options)
@@ -507,7 +526,7 @@ def make_trainer(
         train_chunk=chunk,
         evaluate=lambda carry, keys: evaluate_sharded(carry, jax.device_put(keys, replicated)),
         mesh=mesh,
-        data_shards=shards,
+        data_shards=len(devices),
         **common,
     )
 
