@@ -79,6 +79,8 @@ def make_agent(
     a global batch's noise in the same N blocks, which makes the one-device update on the global
     batch equal to the N-device one. Neither set: the single-device arithmetic, unchanged.
     """
+    if config.shared_actor_forward and config.algorithm != "twin_q":
+        raise ValueError("shared_actor_forward applies to the twin_q algorithm only")
     actor = Actor(action_size, config.hidden_sizes, config.activation, config.init, config.log_std_mode)
     critic = Critic(
         config.n_critics,

@@ -75,6 +75,11 @@ def validate(config: TrainConfig) -> None:
         raise ConfigError(f"--optimizer {sac.optimizer!r} is unknown; use one of {', '.join(OPTIMIZERS)}")
     if sac.algorithm not in ("twin_q", "value"):
         raise ConfigError(f"--algorithm {sac.algorithm!r} is unknown; use twin_q or value")
+    if sac.shared_actor_forward and sac.algorithm != "twin_q":
+        raise ConfigError(
+            "--shared-actor-forward applies to --algorithm twin_q only (the value variant's target "
+            "needs no policy pass over s'); drop the flag or use twin_q"
+        )
     if not (math.isfinite(sac.policy_l2) and sac.policy_l2 >= 0):
         raise ConfigError(f"--policy-l2 must be finite and >= 0, got {sac.policy_l2!r}")
     if sac.log_std_mode not in ("clip", "tanh"):

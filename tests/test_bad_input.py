@@ -111,6 +111,12 @@ CASES = [
         [*PENDULUM, "--algorithm", "sac1"],
         ["--algorithm 'sac1'", "twin_q or value"],
     ),
+    (
+        "shared policy pass with the value variant",
+        "new",
+        [*PENDULUM, "--algorithm", "value", "--shared-actor-forward"],
+        ["--shared-actor-forward", "twin_q only"],
+    ),
     ("negative policy L2", "new", [*PENDULUM, "--policy-l2", "-1"], ["--policy-l2", ">= 0"]),
     (
         "unknown replay sampling",
