@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -426,7 +426,7 @@ def make_trainer(
         def policy(obs: jax.Array) -> jax.Array:
             return agent.act_deterministic(carry.sac, obs)
 
-        return run_episodes(episode_env, policy, key, config.eval_episodes, config.episode_length)
+        return run_episodes(episode_env, policy, key, config.eval_episodes, config.episode_length)[0]
 
     common = dict(
         agent=agent, schedule=schedule, obs_size=obs_size, action_size=action_size, eval_slots=slots
@@ -456,10 +456,18 @@ def make_trainer(
 
 
 def run_episodes(
-    env: Env, policy: Callable[[jax.Array], jax.Array], key: jax.Array, episodes: int, steps: int
-) -> EvalResult:
+    env: Env,
+    policy: Callable[[jax.Array], jax.Array],
+    key: jax.Array,
+    episodes: int,
+    steps: int,
+    record: Callable[[State], Any] | None = None,
+) -> tuple[EvalResult, Any]:
     """`episodes` episodes of `env` from resets drawn from `key`, each action `policy(obs)` of the
-    whole batch, for `steps` steps; an episode's return and length stop counting where it ends."""
+    whole batch, for `steps` steps; an episode's return and length stop counting where it ends.
+
+    With `record`, also (record(reset state), record(state after each step) stacked over the
+    steps), e.g. what a video needs; None without it."""
     state = jax.vmap(env.reset)(jax.random.split(key, episodes))
 
     def step(c, _):
@@ -468,13 +476,13 @@ def run_episodes(
         total = total + jnp.where(alive, state.reward, 0.0)
         length = length + alive.astype(jnp.int32)
         alive = alive & (state.done == 0)
-        return (state, alive, total, length), None
+        return (state, alive, total, length), record(state) if record else None
 
     alive = jnp.ones((episodes,), bool)
     zeros = jnp.zeros((episodes,), jnp.float32)
     init = (state, alive, zeros, zeros.astype(jnp.int32))
-    (_, _, total, length), _ = jax.lax.scan(step, init, None, length=steps)
-    return EvalResult(total, length)
+    (_, _, total, length), recorded = jax.lax.scan(step, init, None, length=steps)
+    return EvalResult(total, length), (record(state), recorded) if record else None
 
 
 def _compiled(

@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
 from envs import wrappers  # noqa: E402
-from sac_jax import render  # noqa: E402
+from sac_jax import loop, render  # noqa: E402
 from sac_jax.policy import Policy, load_policy  # noqa: E402
 from sac_jax.validation import ConfigError  # noqa: E402
 
@@ -50,28 +50,18 @@ def run_episodes(policy: Policy, episodes: int, key: jax.Array, video: bool, htm
         episode_env = wrappers.TimeFeature(episode_env, config.episode_length)
     qpos_of = render.scene(env)[1] if video else (lambda state: jnp.zeros(()))
 
+    def first(state):
+        return jax.tree.map(lambda x: x[0], state.pipeline_state)
+
+    def record(state):  # episode 0's frame of the video and state of the HTML viewer
+        return qpos_of(first(state)), first(state) if html else None
+
     @jax.jit
     def rollout(key):
-        state = jax.vmap(episode_env.reset)(jax.random.split(key, episodes))
-
-        def first(state):
-            return jax.tree.map(lambda x: x[0], state.pipeline_state)
-
-        def step(carry, _):
-            state, alive, total, length = carry
-            state = jax.vmap(episode_env.step)(state, policy.act(state.obs))
-            total = total + jnp.where(alive, state.reward, 0.0)
-            length = length + alive.astype(jnp.int32)
-            alive = alive & (state.done == 0)
-            record = (qpos_of(first(state)), first(state) if html else None)
-            return (state, alive, total, length), record
-
-        alive = jnp.ones((episodes,), bool)
-        zeros = jnp.zeros((episodes,), jnp.float32)
-        (_, _, total, length), (qpos, states) = jax.lax.scan(
-            step, (state, alive, zeros, zeros.astype(jnp.int32)), None, length=config.episode_length
+        result, ((qpos0, state0), (qpos, states)) = loop.run_episodes(
+            episode_env, policy.act, key, episodes, config.episode_length, record
         )
-        return total, length, qpos_of(first(state)), qpos, first(state) if html else None, states
+        return result.episode_return, result.episode_length, qpos0, qpos, state0, states
 
     total, length, qpos0, qpos, state0, states = jax.device_get(rollout(key))
     n = int(length[0])
