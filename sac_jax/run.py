@@ -35,8 +35,9 @@ import envs
 from sac_jax import guard, replay, resources
 from sac_jax.checkpoint import CheckpointError, CheckpointStore
 from sac_jax.config import TrainConfig, from_dict, to_dict
+from sac_jax.fused_rows import FusedRows, json_metrics
 from sac_jax.logger import RunLogger
-from sac_jax.loop import Carry, ChunkControl, Trainer, agent_keys, make_trainer, place, reshard_replay
+from sac_jax.loop import Carry, Trainer, agent_keys, make_trainer, place, reshard_replay
 from sac_jax.plotting import plot_curves, read_curve
 from sac_jax.validation import ConfigError, check_new_dir, validate
 
@@ -103,63 +104,11 @@ def _stderr_console() -> Console:
     return Console(stderr=True, soft_wrap=True)
 
 
-def _plain(metrics: dict) -> dict:
-    """Host metrics as JSON-ready lists (per seed)."""
-    return {name: np.asarray(value).tolist() for name, value in metrics.items()}
-
-
 def _devices(config: TrainConfig, trainer: Trainer) -> str:
     platform = jax.devices()[0].platform
     if trainer.mesh is None:
         return platform
     return f"{trainer.mesh.size} {platform} devices ({config.device_mode} mode)"
-
-
-class _FusedRows:
-    """The rows of progress.csv whose evaluation runs inside the training chunks (config.fused_eval).
-
-    The row of chunk c (the agent after c chunks; c = 0 after the warm-up) is added when chunk c
-    ends, with that chunk's metrics, rate and wall time; its evaluation begins with the next chunk
-    in slot c % slots and the row is logged once the slot's episodes are over. The list is part of
-    each checkpoint's record, so a resumed run logs the same rows.
-    """
-
-    def __init__(self, slots: int, rows: list[dict]):
-        self.slots, self.rows = slots, [dict(row) for row in rows]
-
-    def add(self, chunk: int, metrics: dict, rate: float, wall_time: float) -> None:
-        # A metric that is NaN for every seed comes from a chunk without updates (the warm-up's).
-        measured = {name: value for name, value in metrics.items() if not np.isnan(value).all()}
-        row = dict(chunk=chunk, metrics=_plain(measured), rate=rate, wall_time=wall_time, begun=False)
-        self.rows.append(row)
-
-    def control(self, chunk: int, keys: jax.Array, train: bool, env_steps: int) -> ChunkControl:
-        """The control of the chunk after chunk `chunk` (which ended at `env_steps`): it begins the
-        evaluation of chunk `chunk`'s row unless that has begun."""
-        slot = -1
-        for row in self.rows:
-            if row["chunk"] == chunk and not row["begun"]:
-                slot, row["begun"] = chunk % self.slots, True
-                assert not any(
-                    r["begun"] and r["chunk"] % self.slots == slot for r in self.rows if r is not row
-                ), "an evaluation slot was reused before its row was logged"
-        return ChunkControl(keys, np.int32(slot), np.bool_(train), np.int32(env_steps))
-
-    def take_finished(self, carry: Carry) -> list[tuple[dict, np.ndarray, np.ndarray]]:
-        """The rows whose evaluation is over, oldest first, each with its (num_seeds, episodes)
-        returns and lengths; they leave the list."""
-        if not any(row["begun"] for row in self.rows):
-            return []
-        total, length, steps_left = jax.device_get(
-            (carry.evals.total, carry.evals.length, carry.evals.steps_left)
-        )
-        done = []
-        for row in self.rows:
-            slot = row["chunk"] % self.slots
-            if row["begun"] and not steps_left[:, slot].any():
-                done.append((row, total[:, slot], length[:, slot]))
-        self.rows = [row for row in self.rows if all(row is not d[0] for d in done)]
-        return sorted(done, key=lambda d: d[0]["chunk"])
 
 
 class _Job(NamedTuple):
@@ -341,67 +290,76 @@ def _restore_latest(store: CheckpointStore, steps: list[int], shapes: Carry, con
     raise AssertionError("unreachable")
 
 
-def _train(
-    job: _Job,
-    run_dir: str,
-    restored: tuple[Carry, dict] | None,
-    console: Console,
-    should_stop: Callable[[int], bool] | None,
-) -> RunResult:
-    config, trainer = job.config, job.trainer
-    schedule = trainer.schedule
-    seeds, variants = config.agent_seeds(), config.agent_variants()
-    eval_key = jax.random.PRNGKey(config.seed + 1_000_003)
-    chunk_env_steps = schedule.chunk_steps * config.num_envs
-    checkpoint_chunks = max(1, math.ceil(config.checkpoint_every / chunk_env_steps))
-    console.print(_describe(job, run_dir))
+class _Training:
+    """One run's state between its compiled chunks: the loop carry, the logs and the checkpoints.
 
-    def env_steps_after(chunk: int) -> int:
-        return schedule.env_steps_after(chunk, config.num_envs)
+    `begin` initialises (or takes up a restored carry), `train` runs the chunks under a progress
+    bar, `save` writes a checkpoint of the chunk reached."""
 
-    # Processes other than 0 (under jax.distributed) log into a scratch directory of their own.
-    primary = jax.process_index() == 0
-    log_dir = run_dir if primary else tempfile.mkdtemp(prefix="sac-jax-process-")
-    fused = None
-    if restored is None:
-        first_chunk, wall_offset = 0, 0.0
-        logger = RunLogger(log_dir, seeds, variants=variants)
-        if config.fused_eval:
-            fused = _FusedRows(trainer.eval_slots, [])
-    else:
-        carry, record = restored
-        first_chunk, wall_offset = record["chunk"], record["wall_time"]
-        # Rows still waiting for their evaluation are logged again from the earliest one on.
-        waiting = record.get("fused_rows", [])
-        logged_through = min([env_steps_after(r["chunk"]) - 1 for r in waiting] + [record["env_steps"]])
-        resume = (*record["rows"], logged_through)
-        logger = RunLogger(log_dir, seeds, resume=resume, variants=variants)
-        if config.fused_eval:
-            fused = _FusedRows(trainer.eval_slots, waiting)
-        console.print(f"resuming from the checkpoint at {record['env_steps']:,} env steps")
-    start_time = time.perf_counter()
+    def __init__(self, job: _Job, run_dir: str, restored: tuple[Carry, dict] | None, console: Console):
+        config, trainer = job.config, job.trainer
+        self.config, self.trainer, self.schedule, self.console = config, trainer, trainer.schedule, console
+        self.run_dir = run_dir
+        self.seeds, self.variants = config.agent_seeds(), config.agent_variants()
+        self.eval_key = jax.random.PRNGKey(config.seed + 1_000_003)
+        self.chunk_env_steps = self.schedule.chunk_steps * config.num_envs
+        self.checkpoint_chunks = max(1, math.ceil(config.checkpoint_every / self.chunk_env_steps))
+        # Processes other than 0 (under jax.distributed) log into a scratch directory of their own.
+        primary = jax.process_index() == 0
+        self.log_dir = run_dir if primary else tempfile.mkdtemp(prefix="sac-jax-process-")
+        self.fused = None
+        self.restored = restored is not None
+        if restored is None:
+            self.carry, self.record = None, {}
+            first_chunk, self.wall_offset = 0, 0.0
+            self.logger = RunLogger(self.log_dir, self.seeds, variants=self.variants)
+            if config.fused_eval:
+                self.fused = FusedRows(trainer.eval_slots, [])
+        else:
+            self.carry, self.record = restored
+            first_chunk, self.wall_offset = self.record["chunk"], self.record["wall_time"]
+            # Rows still waiting for their evaluation are logged again from the earliest one on.
+            waiting = self.record.get("fused_rows", [])
+            logged_through = min(
+                [self.env_steps_after(r["chunk"]) - 1 for r in waiting] + [self.record["env_steps"]]
+            )
+            resume = (*self.record["rows"], logged_through)
+            self.logger = RunLogger(self.log_dir, self.seeds, resume=resume, variants=self.variants)
+            if config.fused_eval:
+                self.fused = FusedRows(trainer.eval_slots, waiting)
+            console.print(f"resuming from the checkpoint at {self.record['env_steps']:,} env steps")
+        self.start_time = time.perf_counter()
+        self.store = CheckpointStore(run_dir, keep=config.keep_checkpoints) if primary else None
+        self.chunk = first_chunk
+        self.saved_chunk = first_chunk if restored is not None else None
+        self.progress: Progress | None = None
 
-    def elapsed() -> float:
-        return wall_offset + time.perf_counter() - start_time
+    def env_steps_after(self, chunk: int) -> int:
+        return self.schedule.env_steps_after(chunk, self.config.num_envs)
 
-    def eval_keys(chunk: int) -> jax.Array:
+    def elapsed(self) -> float:
+        return self.wall_offset + time.perf_counter() - self.start_time
+
+    def eval_keys(self, chunk: int) -> jax.Array:
         # Each variant's agents evaluate as the seeds of a run of their own would.
-        keys = jax.random.split(jax.random.fold_in(eval_key, chunk), config.num_seeds)
-        return jnp.tile(keys, (config.num_variants, 1))
+        keys = jax.random.split(jax.random.fold_in(self.eval_key, chunk), self.config.num_seeds)
+        return jnp.tile(keys, (self.config.num_variants, 1))
 
-    def log_row(chunk, wall_time, returns, lengths, metrics, steps_per_sec) -> float:
+    def log_row(self, chunk, wall_time, returns, lengths, metrics, steps_per_sec) -> float:
         """`wall_time`: when the agent of the row was trained up to its env step; system.csv's row
         gets the time of its measurement, now (later for a fused evaluation)."""
-        env_steps = env_steps_after(chunk)
-        logger.log(env_steps, wall_time, returns, lengths, metrics, steps_per_sec)
-        logger.log_system(env_steps, elapsed(), resources.usage())
+        env_steps = self.env_steps_after(chunk)
+        self.logger.log(env_steps, wall_time, returns, lengths, metrics, steps_per_sec)
+        self.logger.log_system(env_steps, self.elapsed(), resources.usage())
         return float(np.mean(returns))
 
-    def evaluate(chunk: int, metrics: dict, steps_per_sec: float) -> float:
-        result = jax.device_get(trainer.evaluate(carry, eval_keys(chunk)))
-        return log_row(chunk, elapsed(), result.episode_return, result.episode_length, metrics, steps_per_sec)
+    def evaluate(self, chunk: int, metrics: dict, steps_per_sec: float) -> float:
+        result = jax.device_get(self.trainer.evaluate(self.carry, self.eval_keys(chunk)))
+        return self.log_row(
+            chunk, self.elapsed(), result.episode_return, result.episode_length, metrics, steps_per_sec
+        )
 
-    def report(chunk: int, last_return: float, metrics: dict, rate: float) -> None:
+    def report(self, chunk: int, last_return: float, metrics: dict, rate: float) -> None:
         if rate == 0:  # the warm-up's row
             return
         losses = "".join(
@@ -409,158 +367,190 @@ def _train(
             for label, name in (("critic", "critic_loss"), ("alpha", "alpha"))
             if name in metrics
         )
-        progress.console.print(
-            f"steps {env_steps_after(chunk):>10,}  return {last_return:10.1f}{losses}  {rate:,.0f} steps/s"
+        steps = self.env_steps_after(chunk)
+        self.progress.console.print(
+            f"steps {steps:>10,}  return {last_return:10.1f}{losses}  {rate:,.0f} steps/s"
         )
 
-    def log_finished(last: float) -> float:
+    def log_finished(self, last: float) -> float:
         """Logs the fused evaluations that are over; the return of the newest, `last` if none was."""
-        for row, returns, lengths in fused.take_finished(carry):
+        for row, returns, lengths in self.fused.take_finished(self.carry):
             metrics = {name: np.asarray(value) for name, value in row["metrics"].items()}
-            last = log_row(row["chunk"], row["wall_time"], returns, lengths, metrics, row["rate"])
-            report(row["chunk"], last, metrics, row["rate"])
+            last = self.log_row(row["chunk"], row["wall_time"], returns, lengths, metrics, row["rate"])
+            self.report(row["chunk"], last, metrics, row["rate"])
         return last
 
-    store = CheckpointStore(run_dir, keep=config.keep_checkpoints) if primary else None
-    saved_chunk = first_chunk if restored is not None else None
-
-    def save(chunk: int, pending: dict | None = None) -> None:
+    def save(self, chunk: int, pending: dict | None = None) -> None:
         """`pending`: the chunk's metrics and rate when its evaluation row is not logged yet (a stop
         writes the checkpoint first); resuming evaluates and logs that row."""
-        nonlocal saved_chunk
-        logger.flush()
+        self.logger.flush()
         record = dict(
-            config=to_dict(config),
+            config=to_dict(self.config),
             chunk=chunk,
-            env_steps=env_steps_after(chunk),
-            wall_time=elapsed(),
-            rows=list(logger.rows),
-            data_shards=trainer.data_shards,
+            env_steps=self.env_steps_after(chunk),
+            wall_time=self.elapsed(),
+            rows=list(self.logger.rows),
+            data_shards=self.trainer.data_shards,
         )
         if pending is not None:
             record["pending_row"] = pending
-        if fused is not None:
-            record["fused_rows"] = [dict(row) for row in fused.rows]
+        if self.fused is not None:
+            record["fused_rows"] = [dict(row) for row in self.fused.rows]
         # Several processes: every one takes part in gathering the global arrays; process 0 writes.
+        carry = self.carry
         whole = multihost_utils.process_allgather(carry, tiled=True) if jax.process_count() > 1 else carry
-        if store is not None:
-            store.save(env_steps_after(chunk), whole, record)
-        saved_chunk = chunk
+        if self.store is not None:
+            self.store.save(self.env_steps_after(chunk), whole, record)
+        self.saved_chunk = chunk
 
+    def begin(self) -> float:
+        """A new run's initial state, warm-up and first evaluation, or a resumed run's unlogged
+        row; the return to show first (NaN where none is known yet)."""
+        config, trainer, fused = self.config, self.trainer, self.fused
+        if not self.restored:
+            self.carry = trainer.init(agent_keys(config))
+            if self.schedule.prefill_steps:  # none in a fused run: its first chunk collects the warm-up
+                self.carry = trainer.prefill(self.carry)
+            if fused is None:
+                last_return = self.evaluate(0, {}, 0.0)
+                self.console.print(
+                    f"warm-up of {self.env_steps_after(0):,} steps and compile: {self.elapsed():.1f} s; "
+                    f"return {last_return:.1f}"
+                )
+                return last_return
+            # The first chunk collects the warm-up and evaluates the untrained agent.
+            fused.add(0, {}, 0.0, self.elapsed())
+            self.console.print(
+                f"set-up: {self.elapsed():.1f} s; the first chunk collects the warm-up of "
+                f"{config.learning_starts:,} steps and compiles; evaluations run alongside training"
+            )
+        elif "pending_row" in self.record:  # the row of the chunk a stop checkpointed unevaluated
+            pending = self.record["pending_row"]
+            metrics = {name: np.asarray(value) for name, value in pending["metrics"].items()}
+            return self.evaluate(self.chunk, metrics, pending["rate"])
+        return float("nan")
+
+    def train(
+        self, stop_request: _StopRequest, should_stop: Callable[[int], bool] | None, last_return: float
+    ) -> None:
+        """Runs chunks until the run is over or a stop is asked for; a fused run that ends (or a
+        `should_stop`) then steps its evaluations under way to their end."""
+        schedule, trainer, fused = self.schedule, self.trainer, self.fused
+        with _progress(self.console) as progress:
+            self.progress = progress
+            task = progress.add_task(
+                self.config.env,
+                total=self.env_steps_after(schedule.num_chunks),
+                completed=self.env_steps_after(self.chunk),
+                rate=0.0,
+                last=_return_text(last_return),
+            )
+            while self.chunk < schedule.num_chunks and not stop_request.signal_name:
+                if should_stop is not None and should_stop(self.chunk):
+                    stop_request.signal_name = "request"
+                    break
+                last_return, rate = self._train_chunk(stop_request, last_return)
+                progress.update(
+                    task,
+                    completed=self.env_steps_after(self.chunk),
+                    rate=rate,
+                    last=_return_text(last_return),
+                )
+            # A stop signal leaves the evaluations under way to the resumed run.
+            ending = self.chunk == schedule.num_chunks or stop_request.signal_name == "request"
+            finishing = fused is not None and ending
+            while finishing and fused.rows and stop_request.signal_name in (None, "request"):
+                control = fused.control(
+                    self.chunk, self.eval_keys(self.chunk), False, self.env_steps_after(self.chunk)
+                )
+                self.carry, _ = trainer.train_chunk(self.carry, control)
+                last_return = self.log_finished(last_return)
+                progress.update(task, last=_return_text(last_return))
+
+    def _train_chunk(self, stop_request: _StopRequest, last_return: float) -> tuple[float, float]:
+        """One chunk, its row (or its fused evaluation's start) and its checkpoint when one is due;
+        the return to show and the chunk's env steps/s."""
+        schedule, trainer, fused, chunk = self.schedule, self.trainer, self.fused, self.chunk
+        t0 = time.perf_counter()
+        if fused is None:
+            new_carry, metrics = trainer.train_chunk(self.carry)
+        else:
+            control = fused.control(chunk, self.eval_keys(chunk), True, self.env_steps_after(chunk))
+            new_carry, metrics = trainer.train_chunk(self.carry, control)
+        metrics = jax.device_get(metrics)
+        self.carry = new_carry
+        guard.check(metrics, self.seeds, self.variants)
+        chunk = self.chunk = chunk + 1
+        rate = self.chunk_env_steps / (time.perf_counter() - t0)
+        if fused is not None:
+            fused.add(chunk, metrics, rate, self.elapsed())
+            rows_before = self.logger.rows
+            last_return = self.log_finished(last_return)
+            if self.logger.rows == rows_before and not self.console.is_terminal:
+                # No bar in a log file: without this line a fused run says nothing until its first
+                # evaluation is over, which can be many chunks in.
+                self.console.print(
+                    f"steps {self.env_steps_after(chunk):>10,}  evaluations under way  {rate:,.0f} steps/s"
+                )
+        else:
+            if stop_request.signal_name and chunk < schedule.num_chunks:
+                # Stopping (a preemption's grace period is often 30 s): the chunk is made safe before
+                # its evaluation, which can take as long as the chunk. (The last chunk ends the run
+                # as usual: a complete run has no row to redo.)
+                self.save(chunk, pending=dict(metrics=json_metrics(metrics), rate=rate))
+            last_return = self.evaluate(chunk, metrics, rate)
+            self.report(chunk, last_return, metrics, rate)
+        # A fused run's last checkpoint waits for its last evaluations (`train`).
+        due = chunk % self.checkpoint_chunks == 0 or chunk == schedule.num_chunks
+        final_fused = fused is not None and chunk == schedule.num_chunks
+        if due and self.saved_chunk != chunk and not final_fused:
+            self.save(chunk)
+        return last_return, rate
+
+
+def _train(
+    job: _Job,
+    run_dir: str,
+    restored: tuple[Carry, dict] | None,
+    console: Console,
+    should_stop: Callable[[int], bool] | None,
+) -> RunResult:
+    console.print(_describe(job, run_dir))
+    run = _Training(job, run_dir, restored, console)
     try:
         with _stop_on_signals() as stop_request, contextlib.ExitStack() as cleanup:
-            if store is not None:
-                cleanup.callback(store.close)
-            cleanup.callback(logger.close)
-            last_return = float("nan")
-            if restored is None:
-                carry = trainer.init(agent_keys(config))
-                if schedule.prefill_steps:  # none in a fused run: its first chunk collects the warm-up
-                    carry = trainer.prefill(carry)
-                if fused is None:
-                    last_return = evaluate(0, {}, 0.0)
-                    console.print(
-                        f"warm-up of {env_steps_after(0):,} steps and compile: {elapsed():.1f} s; "
-                        f"return {last_return:.1f}"
-                    )
-                else:  # the first chunk collects the warm-up and evaluates the untrained agent
-                    fused.add(0, {}, 0.0, elapsed())
-                    console.print(
-                        f"set-up: {elapsed():.1f} s; the first chunk collects the warm-up of "
-                        f"{config.learning_starts:,} steps and compiles; evaluations run alongside training"
-                    )
-            elif "pending_row" in record:  # the row of the chunk a stop checkpointed unevaluated
-                pending = record["pending_row"]
-                metrics = {name: np.asarray(value) for name, value in pending["metrics"].items()}
-                last_return = evaluate(first_chunk, metrics, pending["rate"])
-            chunk = first_chunk
+            if run.store is not None:
+                cleanup.callback(run.store.close)
+            cleanup.callback(run.logger.close)
+            last_return = run.begin()
             try:
-                with _progress(console) as progress:
-                    task = progress.add_task(
-                        config.env,
-                        total=env_steps_after(schedule.num_chunks),
-                        completed=env_steps_after(chunk),
-                        rate=0.0,
-                        last=_return_text(last_return),
-                    )
-                    while chunk < schedule.num_chunks and not stop_request.signal_name:
-                        if should_stop is not None and should_stop(chunk):
-                            stop_request.signal_name = "request"
-                            break
-                        t0 = time.perf_counter()
-                        if fused is None:
-                            new_carry, metrics = trainer.train_chunk(carry)
-                        else:
-                            control = fused.control(chunk, eval_keys(chunk), True, env_steps_after(chunk))
-                            new_carry, metrics = trainer.train_chunk(carry, control)
-                        metrics = jax.device_get(metrics)
-                        carry = new_carry
-                        guard.check(metrics, seeds, variants)
-                        chunk += 1
-                        rate = chunk_env_steps / (time.perf_counter() - t0)
-                        if fused is not None:
-                            fused.add(chunk, metrics, rate, elapsed())
-                            rows_before = logger.rows
-                            last_return = log_finished(last_return)
-                            if logger.rows == rows_before and not console.is_terminal:
-                                # No bar in a log file: without this line a fused run says nothing
-                                # until its first evaluation is over, which can be many chunks in.
-                                console.print(
-                                    f"steps {env_steps_after(chunk):>10,}  evaluations under way  "
-                                    f"{rate:,.0f} steps/s"
-                                )
-                        else:
-                            if stop_request.signal_name and chunk < schedule.num_chunks:
-                                # Stopping (a preemption's grace period is often 30 s): the chunk is
-                                # made safe before its evaluation, which can take as long as the
-                                # chunk. (The last chunk ends the run as usual: a complete run has
-                                # no row to redo.)
-                                save(chunk, pending=dict(metrics=_plain(metrics), rate=rate))
-                            last_return = evaluate(chunk, metrics, rate)
-                            report(chunk, last_return, metrics, rate)
-                        # A fused run's last checkpoint waits for its last evaluations (below).
-                        due = chunk % checkpoint_chunks == 0 or chunk == schedule.num_chunks
-                        final_fused = fused is not None and chunk == schedule.num_chunks
-                        if due and saved_chunk != chunk and not final_fused:
-                            save(chunk)
-                        progress.update(
-                            task, completed=env_steps_after(chunk), rate=rate, last=_return_text(last_return)
-                        )
-                    # The end of a fused run (or a should_stop): the evaluations under way are stepped
-                    # to their end. A stop signal leaves them to the resumed run.
-                    ending = chunk == schedule.num_chunks or stop_request.signal_name == "request"
-                    finishing = fused is not None and ending
-                    while finishing and fused.rows and stop_request.signal_name in (None, "request"):
-                        control = fused.control(chunk, eval_keys(chunk), False, env_steps_after(chunk))
-                        carry, _ = trainer.train_chunk(carry, control)
-                        last_return = log_finished(last_return)
-                        progress.update(task, last=_return_text(last_return))
-                if saved_chunk != chunk:
-                    save(chunk)
+                run.train(stop_request, should_stop, last_return)
+                if run.saved_chunk != run.chunk:
+                    run.save(run.chunk)
             except guard.DivergenceError as e:
-                saved_steps = None if saved_chunk is None else env_steps_after(saved_chunk)
+                saved_steps = None if run.saved_chunk is None else run.env_steps_after(run.saved_chunk)
                 raise _diverged(e, saved_steps, run_dir) from None
             finally:
-                logger.flush()
-                _plot(config, log_dir)
+                run.logger.flush()
+                _plot(job.config, run.log_dir)
 
     except KeyboardInterrupt:
-        if saved_chunk is None:
+        if run.saved_chunk is None:
             raise Interrupted("interrupted again before the first checkpoint; nothing to resume") from None
         raise Interrupted(
             f"interrupted again; the last complete checkpoint is kept; resume with: {resume_command(run_dir)}"
         ) from None
 
-    steps_done = schedule.env_steps_after(chunk, config.num_envs)
+    steps_done = run.env_steps_after(run.chunk)
     if stop_request.signal_name:
         console.print(
             f"stopped ({stop_request.signal_name}) at {steps_done:,} env steps; checkpoint written. "
             f"Resume with: {resume_command(run_dir)}"
         )
     else:
-        console.print(f"done: {steps_done:,} env steps in {elapsed():.1f} s; results in {run_dir}")
-    history_steps, returns = read_curve(os.path.join(log_dir, "progress.csv"))
-    return RunResult(run_dir, [int(s) for s in history_steps], returns.T, carry, stop_request.signal_name)
+        console.print(f"done: {steps_done:,} env steps in {run.elapsed():.1f} s; results in {run_dir}")
+    history_steps, returns = read_curve(os.path.join(run.log_dir, "progress.csv"))
+    return RunResult(run_dir, [int(s) for s in history_steps], returns.T, run.carry, stop_request.signal_name)
 
 
 def _describe(job: _Job, run_dir: str) -> str:

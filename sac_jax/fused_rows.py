@@ -1,0 +1,60 @@
+"""Which progress.csv rows wait for an evaluation fused into the training chunks, and in which slot."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+from sac_jax.loop import Carry, ChunkControl
+
+
+def json_metrics(metrics: dict) -> dict:
+    """Host metrics as JSON-ready lists (per seed)."""
+    return {name: np.asarray(value).tolist() for name, value in metrics.items()}
+
+
+class FusedRows:
+    """The rows of progress.csv whose evaluation runs inside the training chunks (config.fused_eval).
+
+    The row of chunk c (the agent after c chunks; c = 0 after the warm-up) is added when chunk c
+    ends, with that chunk's metrics, rate and wall time; its evaluation begins with the next chunk
+    in slot c % slots and the row is logged once the slot's episodes are over. The list is part of
+    each checkpoint's record, so a resumed run logs the same rows.
+    """
+
+    def __init__(self, slots: int, rows: list[dict]):
+        self.slots, self.rows = slots, [dict(row) for row in rows]
+
+    def add(self, chunk: int, metrics: dict, rate: float, wall_time: float) -> None:
+        # A metric that is NaN for every seed comes from a chunk without updates (the warm-up's).
+        measured = {name: value for name, value in metrics.items() if not np.isnan(value).all()}
+        row = dict(chunk=chunk, metrics=json_metrics(measured), rate=rate, wall_time=wall_time, begun=False)
+        self.rows.append(row)
+
+    def control(self, chunk: int, keys: jax.Array, train: bool, env_steps: int) -> ChunkControl:
+        """The control of the chunk after chunk `chunk` (which ended at `env_steps`): it begins the
+        evaluation of chunk `chunk`'s row unless that has begun."""
+        slot = -1
+        for row in self.rows:
+            if row["chunk"] == chunk and not row["begun"]:
+                slot, row["begun"] = chunk % self.slots, True
+                assert not any(
+                    r["begun"] and r["chunk"] % self.slots == slot for r in self.rows if r is not row
+                ), "an evaluation slot was reused before its row was logged"
+        return ChunkControl(keys, np.int32(slot), np.bool_(train), np.int32(env_steps))
+
+    def take_finished(self, carry: Carry) -> list[tuple[dict, np.ndarray, np.ndarray]]:
+        """The rows whose evaluation is over, oldest first, each with its (num_seeds, episodes)
+        returns and lengths; they leave the list."""
+        if not any(row["begun"] for row in self.rows):
+            return []
+        total, length, steps_left = jax.device_get(
+            (carry.evals.total, carry.evals.length, carry.evals.steps_left)
+        )
+        done = []
+        for row in self.rows:
+            slot = row["chunk"] % self.slots
+            if row["begun"] and not steps_left[:, slot].any():
+                done.append((row, total[:, slot], length[:, slot]))
+        self.rows = [row for row in self.rows if all(row is not d[0] for d in done)]
+        return sorted(done, key=lambda d: d[0]["chunk"])
