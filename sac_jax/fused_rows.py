@@ -13,6 +13,11 @@ def json_metrics(metrics: dict) -> dict:
     return {name: np.asarray(value).tolist() for name, value in metrics.items()}
 
 
+def metrics_from_json(metrics: dict) -> dict:
+    """`json_metrics`' lists back as arrays, as a row is logged from a checkpoint's record."""
+    return {name: np.asarray(value) for name, value in metrics.items()}
+
+
 class FusedRows:
     """The rows of progress.csv whose evaluation runs inside the training chunks (config.fused_eval).
 

@@ -35,7 +35,7 @@ import envs
 from sac_jax import guard, replay, resources
 from sac_jax.checkpoint import CheckpointError, CheckpointStore
 from sac_jax.config import TrainConfig, from_dict, to_dict
-from sac_jax.fused_rows import FusedRows, json_metrics
+from sac_jax.fused_rows import FusedRows, json_metrics, metrics_from_json
 from sac_jax.logger import RunLogger
 from sac_jax.loop import Carry, Trainer, agent_keys, make_trainer, place, reshard_replay
 from sac_jax.plotting import plot_curves, read_curve
@@ -375,7 +375,7 @@ class _Training:
     def log_finished(self, last: float) -> float:
         """Logs the fused evaluations that are over; the return of the newest, `last` if none was."""
         for row, returns, lengths in self.fused.take_finished(self.carry):
-            metrics = {name: np.asarray(value) for name, value in row["metrics"].items()}
+            metrics = metrics_from_json(row["metrics"])
             last = self.log_row(row["chunk"], row["wall_time"], returns, lengths, metrics, row["rate"])
             self.report(row["chunk"], last, metrics, row["rate"])
         return last
@@ -426,7 +426,7 @@ class _Training:
             )
         elif "pending_row" in self.record:  # the row of the chunk a stop checkpointed unevaluated
             pending = self.record["pending_row"]
-            metrics = {name: np.asarray(value) for name, value in pending["metrics"].items()}
+            metrics = metrics_from_json(pending["metrics"])
             return self.evaluate(self.chunk, metrics, pending["rate"])
         return float("nan")
 
