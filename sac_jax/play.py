@@ -30,7 +30,8 @@ import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
 from envs import wrappers  # noqa: E402
-from sac_jax import loop, render  # noqa: E402
+from sac_jax import render  # noqa: E402
+from sac_jax.episodes import run_episodes as batched_episodes  # noqa: E402
 from sac_jax.policy import Policy, load_policy  # noqa: E402
 from sac_jax.validation import ConfigError  # noqa: E402
 
@@ -58,7 +59,7 @@ def run_episodes(policy: Policy, episodes: int, key: jax.Array, video: bool, htm
 
     @jax.jit
     def rollout(key):
-        result, ((qpos0, state0), (qpos, states)) = loop.run_episodes(
+        result, ((qpos0, state0), (qpos, states)) = batched_episodes(
             episode_env, policy.act, key, episodes, config.episode_length, record
         )
         return result.episode_return, result.episode_length, qpos0, qpos, state0, states

@@ -37,8 +37,9 @@ from sac_jax.checkpoint import CheckpointError, CheckpointStore
 from sac_jax.config import TrainConfig, from_dict, to_dict
 from sac_jax.fused_rows import FusedRows, json_metrics, metrics_from_json
 from sac_jax.logger import RunLogger
-from sac_jax.loop import Carry, Trainer, agent_keys, make_trainer, place, reshard_replay
+from sac_jax.loop import Carry, Trainer, agent_keys, make_trainer
 from sac_jax.plotting import plot_curves, read_curve
+from sac_jax.sharding import place, reshard_replay
 from sac_jax.validation import ConfigError, check_new_dir, validate
 
 # Fields that a resumed run may change: they set where the run ends, or on how many devices it
@@ -220,7 +221,7 @@ def load_run(
     devices: agent states, keys and counters are kept exactly, and so are the env states (device
     d of N steps envs [d n/N, (d+1) n/N), the single-device order). Only the replay is laid out by
     device count, one ring per data-parallel device; on another count it is re-split
-    (`loop.reshard_replay`), and the continuation draws other random numbers than the original
+    (`sharding.reshard_replay`), and the continuation draws other random numbers than the original
     device count would have."""
     console = console or _stderr_console()
     config = load_config(run_dir)

@@ -11,7 +11,7 @@ import pytest
 import run_helpers as runs
 from rich.console import Console
 
-from sac_jax import checkpoint, guard, loop, run
+from sac_jax import agent, checkpoint, guard, loop, run
 
 QUIET = Console(stderr=True, quiet=True)
 
@@ -19,7 +19,7 @@ QUIET = Console(stderr=True, quiet=True)
 def test_first_nonfinite_step_of_each_quantity():
     flags = jnp.array([[False, False, False, False], [True, False, True, False], [True, True, False, False]])
     steps = jnp.array([10, 20, 30])
-    params = loop.SACState(*([{"w": jnp.ones(2)}] * 3), jnp.zeros(()), None, None, None, None, 0)
+    params = agent.SACState(*([{"w": jnp.ones(2)}] * 3), jnp.zeros(()), None, None, None, None, 0)
     out = guard.first_nonfinite_steps(flags, steps, params, jnp.array(30))
     names = guard.GUARDED_METRICS
     assert [int(out[guard.PREFIX + n]) for n in names] == [20, 30, 20, -1]
