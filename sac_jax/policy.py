@@ -20,6 +20,7 @@ from sac_jax.agent import SACState, make_agent
 from sac_jax.checkpoint import CheckpointError, CheckpointStore
 from sac_jax.config import TrainConfig
 from sac_jax.loop import agent_keys, wrap_for_training
+from sac_jax.saved_config import load_config
 
 
 class Policy(NamedTuple):
@@ -39,8 +40,6 @@ def load_policy(run_dir: str, seed_index: int = 0, checkpoint: int | None = None
     agents variant-major: index v * num_seeds + s.
 
     Reads only the agent state, never the replay buffer."""
-    from sac_jax.run import load_config  # run imports the training loop; only its reader is needed
-
     config = load_config(run_dir)
     if not 0 <= seed_index < config.num_agents:
         trained = f"{config.num_seeds} seed(s)"

@@ -34,17 +34,14 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 import envs
 from sac_jax import guard, replay, resources
 from sac_jax.checkpoint import CheckpointError, CheckpointStore
-from sac_jax.config import TrainConfig, from_dict, to_dict
+from sac_jax.config import TrainConfig, to_dict
 from sac_jax.fused_rows import FusedRows, json_metrics, metrics_from_json
 from sac_jax.logger import RunLogger
 from sac_jax.loop import Carry, Trainer, agent_keys, make_trainer
 from sac_jax.plotting import plot_curves, read_curve
+from sac_jax.saved_config import config_differences, load_config, with_defaults
 from sac_jax.sharding import place, reshard_replay
 from sac_jax.validation import ConfigError, check_new_dir, validate
-
-# Fields that a resumed run may change: they set where the run ends, or on how many devices it
-# runs (a checkpoint is stored in its device-independent form; see `load_run`).
-RESUMABLE_CHANGES = ("total_steps", "devices")
 
 
 class RunResult(NamedTuple):
@@ -160,47 +157,6 @@ def start(
     return _train(job, run_dir, None, console, should_stop)
 
 
-def load_config(run_dir: str) -> TrainConfig:
-    """The config.json of a run directory, with one-line errors for a missing or damaged one."""
-    if not os.path.isdir(run_dir):
-        raise ConfigError(f"--resume {run_dir}: no such directory; pass the directory of an earlier run")
-    path = os.path.join(run_dir, "config.json")
-    try:
-        with open(path) as f:
-            data = json.load(f)
-        return from_dict(data)
-    except FileNotFoundError:
-        raise ConfigError(
-            f"--resume {run_dir}: no config.json there; it is not a sac-jax run directory"
-        ) from None
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        raise ConfigError(
-            f"--resume {run_dir}: config.json is not valid JSON; restore it from a backup"
-        ) from None
-    except (TypeError, AttributeError) as e:
-        raise ConfigError(f"--resume {run_dir}: config.json does not match this sac-jax ({e})") from None
-
-
-def _with_defaults(saved: dict) -> dict:
-    """A checkpoint's config with fields added to sac-jax since it was written set to their
-    defaults (each new field's default is the behaviour from before it existed)."""
-    try:
-        return json.loads(json.dumps(to_dict(from_dict(saved))))
-    except TypeError:  # a field this version does not know: leave it to be reported as a difference
-        return saved
-
-
-def _config_differences(saved: dict, current: dict, prefix: str = "") -> list[str]:
-    out = []
-    for name in sorted(set(saved) | set(current)):
-        a, b = saved.get(name), current.get(name)
-        if isinstance(a, dict) and isinstance(b, dict):
-            out += _config_differences(a, b, prefix + name + ".")
-        elif a != b and name not in RESUMABLE_CHANGES and name != "output_dir":
-            out.append(f"{prefix}{name} is {a!r} in the checkpoint, {b!r} in config.json")
-    return out
-
-
 class LoadedRun(NamedTuple):
     config: TrainConfig
     trainer: Trainer
@@ -245,8 +201,8 @@ def load_run(
         carry = carry._replace(buffer=buffer)
     carry = place(job.trainer, carry)
     # Compared as JSON sees them: tuples come back from a checkpoint record as lists.
-    differences = _config_differences(
-        _with_defaults(record.get("config", {})), json.loads(json.dumps(to_dict(config)))
+    differences = config_differences(
+        with_defaults(record.get("config", {})), json.loads(json.dumps(to_dict(config)))
     )
     if differences:
         raise CheckpointError(f"--resume {run_dir}: {'; '.join(differences[:3])}; restore config.json")
