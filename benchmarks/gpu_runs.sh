@@ -1,0 +1,118 @@
+#!/usr/bin/env bash
+# The GPU measurements that benchmarks/NOTES.md ("GPU runs still to make") lists, as stages that each
+# run under a time limit of their own, so that a job of a few minutes makes as many as fit and keeps
+# what each finished. Every benchmark script writes its own rows under benchmarks/results/ as before;
+# the logs, the soak's run directory and a table of the stages go to $LOG_DIR.
+#
+#   benchmarks/gpu_runs.sh soak levers              # issue 4's soak, then the update's levers
+#   SOAK_S=600 benchmarks/gpu_runs.sh soak          # a longer soak
+#   LEVERS_VARIANTS="baseline tf32" benchmarks/gpu_runs.sh levers
+#   benchmarks/gpu_runs.sh --quick soak floor levers profile envs   # tiny sizes: checks the script on a CPU
+#
+# Stages: soak (train.py on Brax's Ant at 4,096 envs, stopped with SIGINT after $SOAK_S seconds, which
+# ends the chunk and writes a checkpoint, then benchmarks/soak_memory.py on it), floor
+# (update_floor.py), levers (update_levers.py), profile (profile_update.py), envs (env_throughput.py).
+# Limits in seconds: SOAK_S (300), FLOOR_S (150), LEVERS_S (300), PROFILE_S (150), ENVS_S (400).
+# RESULTS_DIR, when set, replaces benchmarks/results/ as where the scripts write their rows.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+
+quick=0
+if [ "${1:-}" = "--quick" ]; then
+  quick=1
+  shift
+fi
+stages=(soak floor levers profile envs)
+if [ $# -eq 0 ]; then
+  echo "error: no stage given; name one or more of: ${stages[*]}" >&2
+  exit 2
+fi
+for stage in "$@"; do
+  if [[ ! " ${stages[*]} " =~ " $stage " ]]; then
+    echo "error: unknown stage '$stage'; the stages are: ${stages[*]}" >&2
+    exit 2
+  fi
+done
+
+LOG_DIR=${LOG_DIR:-runs/gpu-runs-$(date -u +%Y%m%dT%H%M%S)}
+if [ -e "$LOG_DIR/stages.md" ]; then
+  echo "error: $LOG_DIR already holds a job's logs; set LOG_DIR to a new directory" >&2
+  exit 2
+fi
+mkdir -p "$LOG_DIR" || exit 2
+export JAX_DEFAULT_MATMUL_PRECISION=${JAX_DEFAULT_MATMUL_PRECISION:-highest}
+python=${PYTHON:-python3}
+script_flags=()
+[ "$quick" -eq 1 ] && script_flags=(--quick)
+[ -n "${RESULTS_DIR:-}" ] && script_flags+=(--out "$RESULTS_DIR")
+
+{
+  nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv 2>/dev/null || echo "no nvidia-smi"
+  git rev-parse --short HEAD 2>/dev/null
+  "$python" -c "import jax; print('jax', jax.__version__, jax.devices())"
+} > "$LOG_DIR/machine.txt" 2>&1
+cat "$LOG_DIR/machine.txt"
+
+# One limited stage: its name, its limit, then the command; stdout and stderr go to its log.
+limited() {
+  local name=$1 limit=$2
+  shift 2
+  timeout -k 30 "$limit" "$@" > "$LOG_DIR/$name.log" 2>&1
+}
+
+soak() {
+  local run=$LOG_DIR/soak sizes
+  if [ "$quick" -eq 1 ]; then
+    sizes=(--env inverted_pendulum --num-envs 16 --batch-size 64 --total-steps 4000 --eval-every 800
+           --checkpoint-every 1600 --buffer-size 10000 --learning-starts 400 --start-steps 400)
+  else
+    sizes=(--env brax-ant --num-envs 4096 --updates-per-step 2 --batch-size 1024 --total-steps 20000000
+           --eval-every 1000000 --checkpoint-every 2000000 --buffer-size 2000000
+           --learning-starts 100000 --start-steps 100000)
+  fi
+  # SIGINT, not a kill: train.py ends the chunk, writes a checkpoint and exits 0.
+  timeout -s INT -k 120 "${SOAK_S:-300}" "$python" train.py "${sizes[@]}" --no-fused-eval \
+    --output-dir "$run" > "$LOG_DIR/soak.log" 2>&1
+  local rc=$?
+  "$python" benchmarks/soak_memory.py "$run" > "$LOG_DIR/soak_memory.md" 2>&1 || rc=1
+  return "$rc"
+}
+
+floor() {
+  limited floor "${FLOOR_S:-150}" "$python" benchmarks/update_floor.py "${script_flags[@]}" \
+    --hlo "$LOG_DIR/update.hlo.txt.gz"
+}
+
+levers() {
+  local variants=()
+  [ -n "${LEVERS_VARIANTS:-}" ] && read -r -a variants <<< "--variants $LEVERS_VARIANTS"
+  limited levers "${LEVERS_S:-300}" "$python" benchmarks/update_levers.py "${script_flags[@]}" "${variants[@]}"
+}
+
+profile() {
+  limited profile "${PROFILE_S:-150}" "$python" benchmarks/profile_update.py "${script_flags[@]}" --top 30
+}
+
+envs() {
+  local sizes=(--steps 20 --compile-threads 6)
+  [ "$quick" -eq 1 ] && sizes=(--steps 5 --tasks inverted_pendulum --batches 8)
+  [ -n "${RESULTS_DIR:-}" ] && sizes+=(--out "$RESULTS_DIR")
+  limited envs "${ENVS_S:-400}" "$python" benchmarks/env_throughput.py "${sizes[@]}"
+}
+
+table="| stage | exit | seconds | log |"$'\n'"|---|---|---|---|"$'\n'
+failed=0
+for stage in "$@"; do
+  start=$(date +%s)
+  "$stage"
+  rc=$?
+  [ "$rc" -ne 0 ] && failed=1
+  table+="| $stage | $rc | $(( $(date +%s) - start )) | $LOG_DIR/$stage.log |"$'\n'
+  printf '%s' "$table" > "$LOG_DIR/stages.md"
+  echo "== $stage (exit $rc); the end of its log:"
+  tail -n 15 "$LOG_DIR/$stage.log"
+done
+[ -e "$LOG_DIR/soak_memory.md" ] && { echo "== soak memory"; cat "$LOG_DIR/soak_memory.md"; }
+echo "== stages"
+printf '%s' "$table"
+exit "$failed"

@@ -1,0 +1,52 @@
+"""benchmarks/gpu_runs.sh: its stages, its refusals, and its stage table."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+SCRIPT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks", "gpu_runs.sh")
+
+
+def run_script(*args, log_dir, timeout=60):
+    env = dict(os.environ, LOG_DIR=str(log_dir), PYTHON=sys.executable, RESULTS_DIR=str(log_dir) + "-results")
+    return subprocess.run(["bash", SCRIPT, *args], env=env, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        ((), "error: no stage given; name one or more of: soak floor levers profile envs"),
+        (("soak", "sok"), "error: unknown stage 'sok'; the stages are: soak floor levers profile envs"),
+    ],
+)
+def test_bad_stages_are_refused_before_anything_runs_or_is_written(tmp_path, args, message):
+    log_dir = tmp_path / "logs"
+    result = run_script(*args, log_dir=log_dir)
+    assert result.returncode == 2
+    assert result.stderr.strip() == message
+    assert not log_dir.exists()
+
+
+def test_a_directory_holding_an_earlier_jobs_logs_is_refused_and_left_as_it_was(tmp_path):
+    (tmp_path / "stages.md").write_text("earlier\n")
+    result = run_script("floor", log_dir=tmp_path)
+    assert result.returncode == 2
+    assert result.stderr.strip() == (
+        f"error: {tmp_path} already holds a job's logs; set LOG_DIR to a new directory"
+    )
+    assert sorted(os.listdir(tmp_path)) == ["stages.md"]
+    assert (tmp_path / "stages.md").read_text() == "earlier\n"
+
+
+@pytest.mark.slow
+def test_quick_stages_run_and_each_gets_a_row(tmp_path):
+    result = run_script("--quick", "floor", "profile", log_dir=tmp_path / "logs", timeout=600)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    rows = (tmp_path / "logs" / "stages.md").read_text().splitlines()[2:]
+    assert [row.split("|")[1:3] for row in rows] == [[" floor ", " 0 "], [" profile ", " 0 "]]
+    assert sorted(os.listdir(tmp_path / "logs-results")) == [
+        "profile_update-cpu-quick.json",
+        "update_floor-cpu-quick.json",
+    ]
