@@ -42,9 +42,11 @@ fi
 mkdir -p "$LOG_DIR" || exit 2
 export JAX_DEFAULT_MATMUL_PRECISION=${JAX_DEFAULT_MATMUL_PRECISION:-highest}
 python=${PYTHON:-python3}
-script_flags=()
-[ "$quick" -eq 1 ] && script_flags=(--quick)
-[ -n "${RESULTS_DIR:-}" ] && script_flags+=(--out "$RESULTS_DIR")
+out_flags=()
+[ -n "${RESULTS_DIR:-}" ] && out_flags=(--out "$RESULTS_DIR")
+# The update benchmarks' flags; env_throughput.py has no --quick and takes its sizes in envs() instead.
+script_flags=("${out_flags[@]}")
+[ "$quick" -eq 1 ] && script_flags+=(--quick)
 
 {
   nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv 2>/dev/null || echo "no nvidia-smi"
@@ -96,8 +98,7 @@ profile() {
 envs() {
   local sizes=(--steps 20 --compile-threads 6)
   [ "$quick" -eq 1 ] && sizes=(--steps 5 --tasks inverted_pendulum --batches 8)
-  [ -n "${RESULTS_DIR:-}" ] && sizes+=(--out "$RESULTS_DIR")
-  limited envs "${ENVS_S:-400}" "$python" benchmarks/env_throughput.py "${sizes[@]}"
+  limited envs "${ENVS_S:-400}" "$python" benchmarks/env_throughput.py "${sizes[@]}" "${out_flags[@]}"
 }
 
 table="| stage | exit | seconds | log |"$'\n'"|---|---|---|---|"$'\n'
