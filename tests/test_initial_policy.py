@@ -1,0 +1,32 @@
+"""benchmarks/initial_policy.py: the untrained policy's outputs per activation and initialisation."""
+
+import os
+import sys
+
+import jax.numpy as jnp
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
+
+from initial_policy import policy_statistics, rows  # noqa: E402
+
+
+def test_statistics_of_known_outputs():
+    loc = jnp.array([[0.0, 10.0], [-10.0, 0.0]])  # two of four components saturated
+    log_std = jnp.array([[-1.0, 2.0], [-5.0, 0.0]])
+    stats = policy_statistics(loc, log_std)
+    assert stats["mean |loc|"] == 5.0
+    assert stats["saturated"] == 0.5
+    assert abs(stats["action mean square"] - 0.5) < 1e-6  # tanh(10)^2 = 1 - 8e-9
+    assert (stats["log-std mean"], stats["log-std min"], stats["log-std max"]) == (-1.0, -5.0, 2.0)
+
+
+def test_report_init_starts_near_zero_and_flax_init_does_not():
+    # The report's small last layers keep the untrained mean near 0; LeCun-normal last layers
+    # scale it with the observations. On the pendulum's own observations that is an order apart.
+    table = rows("inverted_pendulum", steps=50, seeds=1)
+    assert len(table) == 4
+    by_variant = {(row["activation"], row["init"]): row for row in table}
+    for activation in ("relu", "selu"):
+        report, flax = by_variant[(activation, "report")], by_variant[(activation, "flax")]
+        assert report["saturated"] == 0.0 and report["mean |loc|"] < 0.05
+        assert flax["mean |loc|"] > 10 * report["mean |loc|"]
