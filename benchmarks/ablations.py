@@ -14,8 +14,9 @@ Studies and their variants (the report's, plus the buffer sampling it points to)
 
 Every variant starts from `--base` (default `report`: the report's own algorithm and schedule, one
 env and one update per step; `classic` is today's twin-Q SAC at the same schedule) with the study's
-field changed; flags after `--` override further fields as in train.py. The seeds of a variant
-train together in one compiled program (vmap). The buffer and optimizer studies' variants share one
+field changed; flags after `--` override further fields as in train.py (one for a field that a
+chosen variant sets, such as SELU's --init, or that the runner sets, such as --total-steps, is
+refused: it would be replaced). The seeds of a variant train together in one compiled program (vmap). The buffer and optimizer studies' variants share one
 program too, unless `--separate` (train.py's --buffer-sizes: every agent's arrays take the largest
 capacity, each ring wraps at its own; --optimizers: Adam or AMSGrad by a flag in each agent's
 optimizer state); the other studies change the networks' shapes or functions, so their variants
@@ -89,6 +90,61 @@ STUDIES: dict[str, list[tuple[str, dict, dict]]] = {
 def variant_config(base: TrainConfig, train_fields: dict, sac_fields: dict, **overrides) -> TrainConfig:
     config = dataclasses.replace(base, **train_fields, **overrides)
     return dataclasses.replace(config, sac=dataclasses.replace(config.sac, **sac_fields))
+
+
+# The fields the runner sets on every variant itself, and the runner's flag for each, where it has one.
+RUNNER_FLAGS = {
+    "total_steps": "--steps",
+    "num_seeds": "--seeds",
+    "eval_every": "--eval-every",
+    "output_dir": "--out",
+}
+
+
+def _field_names(config: TrainConfig) -> set[str]:
+    return {f.name for f in dataclasses.fields(config)} | {f.name for f in dataclasses.fields(config.sac)}
+
+
+def passed_fields(flags: list[str], config: TrainConfig) -> list[str]:
+    """The config fields that flags after `--` name (`--num-envs 16`, `--init=flax`, `--no-fused-eval`),
+    in their order; a value's own tokens are skipped since they are no field's flag."""
+    known, names = _field_names(config), []
+    for flag in flags:
+        if not flag.startswith("--"):
+            continue
+        name = flag[2:].split("=", 1)[0].replace("-", "_")
+        if name not in known and name.startswith("no_"):
+            name = name[3:]
+        if name in known and name not in names:
+            names.append(name)
+    return names
+
+
+def replaced_override(
+    flags: list[str], given: TrainConfig, study: str, variants: list[tuple[str, dict, dict]], runner_fields
+) -> str | None:
+    """Why a flag after `--` would not take effect, or None. A variant's own fields and the runner's
+    (the names in `runner_fields`) are set after the flags, so a flag for one of them would be
+    silently replaced: the runner refuses it instead. `given` is the base with the flags applied."""
+    for name in passed_fields(flags, given):
+        flag = "--" + name.replace("_", "-")
+        if name in runner_fields:
+            fix = (
+                f"pass the runner's {RUNNER_FLAGS[name]} instead"
+                if name in RUNNER_FLAGS
+                else "leave the flag out"
+            )
+            return f"-- {flag}: the runner sets {name} on every variant itself; {fix}"
+        value = getattr(given.sac if hasattr(given.sac, name) else given, name)
+        for label, train_fields, sac_fields in variants:
+            fields = {**train_fields, **sac_fields}
+            if name in fields and fields[name] != value:
+                return (
+                    f"-- {flag} {value}: the {study} study's variant {label!r} sets {name} to "
+                    f"{fields[name]!r}, which would replace it; leave the flag out, leave the variant "
+                    "out (--variants), or train that configuration with train.py"
+                )
+    return None
 
 
 def summarise(label: str, run_dir: str, wall_s: float) -> dict:
@@ -303,12 +359,6 @@ def main() -> None:
         import tyro
 
         base = tyro.cli(TrainConfig, default=base, args=extra, config=(tyro.conf.OmitArgPrefixes,))
-    taken = [i for i in indices if os.path.exists(os.path.join(study_dir, f"variant{i}"))]
-    if taken:
-        fail(
-            f"{study_dir}: variant(s) {' '.join(map(str, taken))} exist; "
-            "leave them out of --variants, move them away, or pass --out"
-        )
     common = dict(
         total_steps=args.steps,
         num_seeds=args.seeds,
@@ -317,6 +367,17 @@ def main() -> None:
         learning_starts=min(base.learning_starts, args.steps),
         **({"eval_every": args.eval_every} if args.eval_every else {}),
     )
+    # learning_starts is only capped at the run's length, so a flag for it still counts.
+    runner_fields = {*common, "output_dir"} - {"learning_starts"}
+    problem = replaced_override(extra, base, args.study, [variants[i] for i in indices], runner_fields)
+    if problem:
+        fail(problem)
+    taken = [i for i in indices if os.path.exists(os.path.join(study_dir, f"variant{i}"))]
+    if taken:
+        fail(
+            f"{study_dir}: variant(s) {' '.join(map(str, taken))} exist; "
+            "leave them out of --variants, move them away, or pass --out"
+        )
     configs = {}
     for i in indices:
         label, train_fields, sac_fields = variants[i]

@@ -63,16 +63,22 @@ def rows(env_name: str, steps: int, seeds: int) -> list[dict]:
     table = []
     for activation in ACTIVATIONS:
         for init in INITS:
-            agent = make_agent(SACConfig(activation=activation, init=init), env.observation_size, env.action_size)
+            agent = make_agent(
+                SACConfig(activation=activation, init=init), env.observation_size, env.action_size
+            )
             for seed in range(seeds):
                 state = agent.init(jax.random.PRNGKey(seed))
                 loc, log_std = agent.actor.apply(state.actor_params, obs)
-                table.append(dict(activation=activation, init=init, seed=seed, **policy_statistics(loc, log_std)))
+                table.append(
+                    dict(activation=activation, init=init, seed=seed, **policy_statistics(loc, log_std))
+                )
     return table
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--env", default="halfcheetah")
     parser.add_argument("--steps", type=int, default=1000, help="random-action steps observed")
     parser.add_argument("--seeds", type=int, default=3, help="initialisations per variant")

@@ -13,7 +13,7 @@ from sac_jax import presets
 from sac_jax.validation import validate
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
-from ablations import STUDIES, markdown_table, summarise, variant_config  # noqa: E402
+from ablations import STUDIES, markdown_table, passed_fields, replaced_override, summarise, variant_config  # noqa: E402
 
 
 @pytest.mark.parametrize("study", sorted(STUDIES))
@@ -140,3 +140,28 @@ def test_variant_cost_times_each_network_variant(tmp_path):
     assert [r["variant"] for r in result["rows"]] == ["Adam", "AMSGrad"]
     assert result["rows"][0]["relative"] == 1.0 and all(r["us_per_update"] > 0 for r in result["rows"])
     assert (result["meta"]["obs_size"], result["meta"]["action_size"]) == (3, 1)
+
+
+def test_a_flag_that_a_variant_or_the_runner_would_replace_is_named():
+    base = presets.named("report", "halfcheetah")
+    activation = STUDIES["activation"]
+    runner = {"total_steps", "num_seeds", "output_dir"}
+    flags = ["--num-envs", "16", "--init=report", "--no-fused-eval"]
+    assert passed_fields(flags, base) == ["num_envs", "init", "fused_eval"]
+    # SELU's variant sets init to flax: a flag for the report's init would be replaced silently.
+    problem = replaced_override(flags, base, "activation", activation, runner)
+    assert "variant 'SELU (LeCun-normal init)' sets init to 'flax'" in problem
+    # ReLU alone sets no init, and a flag equal to what every chosen variant sets changes nothing.
+    assert replaced_override(flags, base, "activation", activation[:1], runner) is None
+    flax = dataclasses.replace(base, sac=dataclasses.replace(base.sac, init="flax"))
+    assert replaced_override(["--init", "flax"], flax, "activation", activation, runner) is None
+    assert "pass the runner's --steps instead" in replaced_override(
+        ["--total-steps", "9"], base, "x", [], runner
+    )
+
+
+def test_a_replaced_flag_stops_the_runner_before_anything_is_written(tmp_path):
+    refused = _ablations("--", "--optimizer", "adam", out=tmp_path)  # the optimizer study sets it
+    assert refused.returncode == 2 and refused.stderr.strip().count("\n") == 0
+    assert "variant 'AMSGrad' sets optimizer to 'amsgrad'" in refused.stderr
+    assert list(tmp_path.iterdir()) == []
