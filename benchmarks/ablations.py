@@ -16,10 +16,10 @@ Every variant starts from `--base` (default `report`: the report's own algorithm
 env and one update per step; `classic` is today's twin-Q SAC at the same schedule) with the study's
 field changed; flags after `--` override further fields as in train.py (one for a field that a
 chosen variant sets, such as SELU's --init, or that the runner sets, such as --total-steps, is
-refused: it would be replaced). The seeds of a variant train together in one compiled program (vmap). The buffer and optimizer studies' variants share one
-program too, unless `--separate` (train.py's --buffer-sizes: every agent's arrays take the largest
-capacity, each ring wraps at its own; --optimizers: Adam or AMSGrad by a flag in each agent's
-optimizer state); the other studies change the networks' shapes or functions, so their variants
+refused: it would be replaced). The seeds of a variant train together in one compiled program
+(vmap). The buffer and optimizer studies' variants share one program too, unless `--separate`
+(train.py's --buffer-sizes: every agent's arrays take the largest capacity, each ring wraps at its
+own; --optimizers: Adam or AMSGrad by a flag in each agent's optimizer state); the other studies change the networks' shapes or functions, so their variants
 run one after another (or N at once, `--jobs`). Writes,
 under benchmarks/results/ablations/<env>-<study>/: one run directory per variant (config.json,
 progress.csv with a row per evaluation and seed, variant.json with its label, wall time, device,
