@@ -19,13 +19,13 @@ chosen variant sets, such as SELU's --init, or that the runner sets, such as --t
 refused: it would be replaced). The seeds of a variant train together in one compiled program
 (vmap). The buffer and optimizer studies' variants share one program too, unless `--separate`
 (train.py's --buffer-sizes: every agent's arrays take the largest capacity, each ring wraps at its
-own; --optimizers: Adam or AMSGrad by a flag in each agent's optimizer state); the other studies change the networks' shapes or functions, so their variants
-run one after another (or N at once, `--jobs`). Writes,
-under benchmarks/results/ablations/<env>-<study>/: one run directory per variant (config.json,
-progress.csv with a row per evaluation and seed, variant.json with its label, wall time, device,
-commit and the call's setting), the figure in the report's form (<env>-<study>.png/.svg:
-mean over seeds, min-max band), and summary.json plus a markdown table of final returns and wall
-times. Prints the table last.
+own; --optimizers: Adam or AMSGrad by a flag in each agent's optimizer state); the other studies
+change the networks' shapes or functions, so their variants run one after another (or N at once,
+`--jobs`). Writes, under benchmarks/results/ablations/<env>-<study>/: one run directory per
+variant (config.json, progress.csv with a row per evaluation and seed, variant.json with its label,
+wall time, device, commit and the call's setting), the figure in the report's form
+(<env>-<study>.png/.svg: mean over seeds, min-max band), and summary.json plus a markdown table of
+final returns and wall times. Prints the table last.
 
 A study can be split over several jobs (a GPU job of limited length, say):
     python benchmarks/ablations.py --study hidden_size --env ant --variants 0 1 --jobs 2
