@@ -294,6 +294,8 @@ def collect(study_dir: str, study: str, env: str) -> list[dict]:
     for r in records:
         if r["jobs"] > 1:
             notes.append(f"{r['label']}: trained beside other variants ({r['jobs']} processes at once).")
+        if r.get("copied_from"):
+            notes.append(f"{r['label']}: not trained for this study; the run of {r['copied_from']}.")
         if r.get("shared_program"):
             notes.append(
                 f"{r['label']}: trained in one program with {', '.join(r['shared_program'])}; "

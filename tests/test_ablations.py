@@ -13,7 +13,15 @@ from sac_jax import presets
 from sac_jax.validation import validate
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
-from ablations import STUDIES, markdown_table, passed_fields, replaced_override, summarise, variant_config  # noqa: E402
+from ablations import (
+    STUDIES,
+    collect,
+    markdown_table,
+    passed_fields,
+    replaced_override,
+    summarise,
+    variant_config,
+)  # noqa: E402
 
 
 @pytest.mark.parametrize("study", sorted(STUDIES))
@@ -47,6 +55,22 @@ def test_summary_reads_final_returns_per_seed(tmp_path):
         40.0,
     )
     assert "| x | 2,000 | 40 (30, 50) | 40 | 2 | 1.5 min |" in markdown_table([row])
+
+
+def test_collect_names_a_variant_copied_from_another_study(tmp_path):
+    # A variant whose configuration another study already trained (sampling's uniform is the report
+    # base) may be copied in; its summary says so instead of passing it off as trained here.
+    run_dir = tmp_path / "halfcheetah-sampling" / "variant0"
+    run_dir.mkdir(parents=True)
+    (run_dir / "progress.csv").write_text("env_steps,seed,eval_return_mean\n0,0,1\n1000,0,5\n")
+    record = dict(label="uniform", wall_s=60.0, device="cpu", commit="abc", base="report", overrides=[])
+    record.update(seeds=1, steps=1000, jobs=1, copied_from="halfcheetah-activation/variant0")
+    (run_dir / "variant.json").write_text(json.dumps(record))
+    rows = collect(str(tmp_path / "halfcheetah-sampling"), "sampling", "halfcheetah")
+    assert [r["label"] for r in rows] == ["uniform"]
+    summary = (tmp_path / "halfcheetah-sampling" / "summary.md").read_text()
+    assert "uniform: not trained for this study; the run of halfcheetah-activation/variant0." in summary
+    assert "Not run yet: ERE, PER." in summary
 
 
 def _ablations(*args, out, study="optimizer"):
