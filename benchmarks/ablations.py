@@ -31,9 +31,11 @@ A study can be split over several jobs (a GPU job of limited length, say):
     python benchmarks/ablations.py --study hidden_size --env ant --variants 0 1 --jobs 2
     python benchmarks/ablations.py --study hidden_size --env ant --variants 2
 Each call trains only the variants it names (never one whose directory exists) and redraws the figure
-and table from every finished variant of the study; `--collect` only redraws. `--jobs N` trains N
-variants at once, each in a process of its own: their compiles overlap on the host's cores, and
-on a GPU each process may take 0.9/N of its memory (XLA_PYTHON_CLIENT_MEM_FRACTION, unless set).
+and table from every finished variant of the study; `--collect` only redraws (a variant directory
+copied in from another study, with "copied_from" added to its variant.json, is named so in the
+summary). `--jobs N` trains N variants at once, each in a process of its own: their compiles
+overlap on the host's cores, and on a GPU each process may take 0.9/N of its memory
+(XLA_PYTHON_CLIENT_MEM_FRACTION, unless set).
 """
 
 from __future__ import annotations
