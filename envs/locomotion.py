@@ -5,8 +5,8 @@ observation layout, reward terms and weights, healthy ranges and termination, re
 1,000-step time limit is applied by `envs.wrappers.TimeLimit` (the training loop's episode_length).
 
 Known differences from MuJoCo's C engine (mujoco and mujoco-mjx 4.1.0), measured in
-tests/test_gym_parity.py and benchmarks/parity_sweep.py (the parity tests pass unchanged on 4.2.0;
-the sweep has not been rerun there):
+tests/test_gym_parity.py and benchmarks/parity_sweep.py (on 4.2.0 the parity tests pass unchanged
+and the sweep's first two action seeds give the same errors to the last digit; RESULTS.md):
 - Ant, Humanoid: MJX's plane-capsule contact frame is replaced by C's (`envs.mjx_contacts`); with it
   the first step's accelerations agree with C to ~1e-13 in float64.
 - RK4 with free joints (Ant, Humanoid): mujoco-mjx 4.1.0 integrates the root orientation as MuJoCo C
