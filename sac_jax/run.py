@@ -113,16 +113,18 @@ class _Job(NamedTuple):
     config: TrainConfig
     trainer: Trainer
     carry_shapes: Carry
+    build_s: float = 0.0  # the environment, trainer and memory check, before any compile
 
 
 def _build(config: TrainConfig) -> _Job:
     """Environment and compiled-function builders, and the memory check; compiles nothing."""
+    t0 = time.perf_counter()
     env = envs.make(config.env)
     trainer = make_trainer(config, env)
     shapes = jax.eval_shape(trainer.init, agent_keys(config))
     example = replay.transition_spec(trainer.obs_size, trainer.action_size)
     resources.check_fits(config, shapes, replay.nbytes(1, example))
-    return _Job(config, trainer, shapes)
+    return _Job(config, trainer, shapes, time.perf_counter() - t0)
 
 
 def _write_json_atomically(path: str, data: dict) -> None:
@@ -525,6 +527,7 @@ def _describe(job: _Job, run_dir: str) -> str:
         f"[bold]{config.env}[/]: obs {trainer.obs_size}, actions {trainer.action_size}, "
         f"{agents} x {config.num_envs} envs, replay {replay_rows} "
         f"transitions = {buffer_gib:.3f} GiB on {_devices(config, trainer)}; run dir {run_dir}"
+        + (f"; built in {job.build_s:.1f} s" if job.build_s else "")
     )
 
 
