@@ -9,7 +9,7 @@ Studies and their variants (the report's, plus the buffer sampling it points to)
   buffer_size   1e4, 1e5, 1e6 transitions
   optimizer     Adam, AMSGrad
   activation    ReLU, SELU (with the SNN paper's LeCun-normal initialisation)
-  time_feature  off, on
+  time_feature  off, on, on with time-outs stored as terminations (Pardo et al.'s time-aware agent)
   sampling      uniform, emphasise recent experience (ERE), prioritised experience replay (PER)
 
 Every variant starts from `--base` (default `report`: the report's own algorithm and schedule, one
@@ -80,6 +80,7 @@ STUDIES: dict[str, list[tuple[str, dict, dict]]] = {
     "time_feature": [
         ("no time feature", dict(time_feature=False), {}),
         ("time feature", dict(time_feature=True), {}),
+        ("time feature, time-out terminal", dict(time_feature=True, timeout_terminal=True), {}),
     ],
     "sampling": [
         ("uniform", dict(replay_sampling="uniform"), {}),

@@ -116,6 +116,11 @@ class TrainConfig:
     """Time limit of an episode; reaching it truncates (bootstraps) rather than terminates."""
     time_feature: bool = False
     """Append the remaining fraction of the episode to the observation (report section 5.3)."""
+    timeout_terminal: bool = False
+    """Store a time-out as a true termination, so its target does not bootstrap. Pardo et al.'s
+    time-aware agent: with time_feature the remaining time is part of the state and reaching zero
+    ends the episode for good. Without time_feature the time-out is not in the state, so this
+    stores targets the agent cannot predict (their "time-unaware" case)."""
     eval_every: int = 10_000
     """Environment steps between evaluations (and rows of progress.csv)."""
     eval_episodes: int = 10

@@ -50,6 +50,20 @@ def test_buffer_bootstraps_through_time_outs_only():
     np.testing.assert_allclose(np.linalg.norm(next_obs[ends, :, :2], axis=-1), 1.0, rtol=1e-5)
 
 
+def test_timeout_terminal_stores_time_outs_as_terminations():
+    config = dataclasses.replace(SMALL, timeout_terminal=True, time_feature=True)
+    trainer = make_trainer(config, envs.make("pendulum"))
+    carry = trainer.prefill(trainer.init(seed_keys(0, 1)))
+    data = jax.tree.map(lambda x: np.asarray(x[0, :400]), carry.buffer.data)
+    terminal = data.terminal.reshape(200, 2)
+    ends = np.arange(49, 200, 50)
+    expected = np.zeros((200, 2))
+    expected[ends] = 1.0
+    np.testing.assert_array_equal(terminal, expected)
+    # The time feature (last entry) reads a remaining fraction of 0 exactly at those time-outs.
+    np.testing.assert_allclose(data.next_obs.reshape(200, 2, 4)[ends, :, -1], 0.0, atol=1e-6)
+
+
 def test_true_terminations_are_stored_as_terminal():
     config = dataclasses.replace(SMALL, env="probe-two-step", learning_starts=20, total_steps=40)
     trainer = make_trainer(config, envs.make("probe-two-step"))
