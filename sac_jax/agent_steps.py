@@ -110,13 +110,15 @@ class AgentSteps:
         """The carry after the training envs took `action` and reached `env_state`."""
         obs = carry.env_state.obs
         # A time-out (truncation) bootstraps unless the config makes it terminal.
-        bootstraps = 0.0 if self.config.timeout_terminal else env_state.info["truncation"]
+        terminal = env_state.done
+        if not self.config.timeout_terminal:
+            terminal = terminal * (1.0 - env_state.info["truncation"])
         transition = Transition(
             obs=obs,
             action=action,
             reward=env_state.reward,
             next_obs=env_state.info["terminal_obs"],
-            terminal=env_state.done * (1.0 - bootstraps),
+            terminal=terminal,
         )
         sac_state = carry.sac
         if self.sac.normalize_observations:  # with every device's observations

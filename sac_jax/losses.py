@@ -26,8 +26,8 @@ def soft_q_target(
 ) -> jax.Array:
     """Clipped double-Q soft target y = r + gamma (1 - d) (min_i Q'_i(s', a') - alpha log pi(a'|s')).
 
-    Spinning Up pseudocode line 12 (twin-Q form). `terminal` is 1 only for true terminations, so
-    time-limit truncations still bootstrap.
+    Spinning Up pseudocode line 12 (twin-Q form). `terminal` is 1 for true terminations, so
+    time-limit truncations bootstrap; TrainConfig.timeout_terminal stores them as terminal too.
     """
     soft_value = jnp.min(next_q, axis=-1) - alpha * next_log_prob  # (batch,)
     return jax.lax.stop_gradient(reward + discount * (1.0 - terminal) * soft_value)
