@@ -7,6 +7,10 @@ them, so host memory rose checkpoint after checkpoint: by 71 MB over 8 checkpoin
 arenas stopped it on the CPU. `MALLOC_ARENA_MAX` sets that cap for a whole process, but glibc reads
 it only at start-up; `mallopt` sets it from inside, as long as it runs before the threads that
 would make new arenas.
+
+Within the arenas that remain, freed blocks below the top of a heap stay resident until something
+else reuses them. `release_free_memory` (glibc's `malloc_trim`) hands them back to the system; the
+run calls it after every checkpoint, when the host copy of the carry has just been freed.
 """
 
 from __future__ import annotations
@@ -32,3 +36,16 @@ def limit_malloc_arenas(arenas: int = ARENAS) -> bool:
         return False
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
     return mallopt(M_ARENA_MAX, arenas) == 1
+
+
+def release_free_memory() -> bool:
+    """Returns the pages of freed malloc blocks to the system (glibc's `malloc_trim(0)`); True if
+    glibc released any. A no-op returning False where the C library has no `malloc_trim`."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        malloc_trim = ctypes.CDLL(None).malloc_trim
+    except (OSError, AttributeError):
+        return False
+    malloc_trim.argtypes, malloc_trim.restype = [ctypes.c_size_t], ctypes.c_int
+    return malloc_trim(0) == 1

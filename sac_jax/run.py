@@ -36,6 +36,7 @@ from sac_jax import guard, replay, resources
 from sac_jax.checkpoint import CheckpointError, CheckpointStore
 from sac_jax.config import TrainConfig, to_dict
 from sac_jax.fused_rows import FusedRows, json_metrics, metrics_from_json
+from sac_jax.host_memory import release_free_memory
 from sac_jax.logger import RunLogger
 from sac_jax.loop import Carry, Trainer, agent_keys, make_trainer
 from sac_jax.plotting import plot_curves, read_curve
@@ -360,6 +361,7 @@ class _Training:
         whole = multihost_utils.process_allgather(carry, tiled=True) if jax.process_count() > 1 else carry
         if self.store is not None:
             self.store.save(self.env_steps_after(chunk), whole, record)
+            release_free_memory()  # the carry's host copy, just freed (sac_jax/host_memory.py)
         self.saved_chunk = chunk
 
     def begin(self) -> float:
