@@ -15,6 +15,7 @@ XLA reads its flags once per process, so every variant runs in a child process o
   no-graphs      XLA's command buffers (CUDA graphs) off: what the default ones already save
   cublas         matmuls through cuBLAS instead of XLA's Triton gemm fusions, which split the
                  256-deep contractions in four (split-K) and leave four partial products to sum
+  tf32-unroll-4  the two that paid at afaaab0 (H200), together: do they add up?
 For each: microseconds per update of a scan of `--updates` pure updates (twin Q, tuned alpha, hidden
 256 x 256, Ant's sizes) at batch 256 with one seed, and at batch 512 (Brax's SAC setting) with one
 seed and with 8 seeds vmapped in one program (issue 5's target 3), and the time to set them up
@@ -55,6 +56,7 @@ VARIANTS = {
     "unroll-4": Variant(unroll=4),
     "no-graphs": Variant(env={"XLA_FLAGS": "--xla_gpu_enable_command_buffer="}),
     "cublas": Variant(env={"XLA_FLAGS": "--xla_gpu_enable_triton_gemm=false"}),
+    "tf32-unroll-4": Variant(env={"JAX_DEFAULT_MATMUL_PRECISION": "tensorfloat32"}, unroll=4),
 }
 # (batch size, seeds) of each measurement
 SHAPES = ((256, 1), (512, 1), (512, 8))
