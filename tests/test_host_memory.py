@@ -24,3 +24,31 @@ def test_the_cap_is_set_on_glibc_unless_the_user_chose_one():
     assert probe() == "True"
     # glibc has already applied the user's own MALLOC_ARENA_MAX at start-up: it is left alone.
     assert probe(MALLOC_ARENA_MAX="8") == "False"
+
+
+TRIM_PROBE = """
+import os
+from sac_jax.host_memory import release_free_memory
+
+def rss_mb():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+blocks = [bytearray(100_000) for _ in range(2_000)]  # 200 MB in blocks malloc keeps in its heap
+sentinel = bytearray(100_000)  # allocated last, so freeing the others leaves a hole below it
+del blocks
+held = rss_mb()
+released = release_free_memory()
+print(released, round(held - rss_mb()))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc_trim")
+def test_freed_blocks_below_the_heaps_top_go_back_to_the_system():
+    # What a checkpoint leaves behind: its host copy freed in blocks that free() alone keeps resident.
+    done = subprocess.run(
+        [sys.executable, "-c", TRIM_PROBE], cwd=ROOT, capture_output=True, text=True, check=True
+    )
+    released, dropped_mb = done.stdout.split()
+    assert released == "True"
+    assert int(dropped_mb) > 150, f"RSS fell by only {dropped_mb} MB of the 200 MB freed"
