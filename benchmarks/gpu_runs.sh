@@ -78,8 +78,10 @@ soak() {
            --learning-starts 100000 --start-steps 100000)
   fi
   # SIGINT, not a kill: train.py ends the chunk, writes a checkpoint and exits 0. --preserve-status
-  # passes on that exit status rather than timeout's 124 for "the limit was reached".
-  timeout --preserve-status -s INT -k 120 "${SOAK_S:-300}" "$python" train.py "${sizes[@]}" --no-fused-eval \
+  # passes on that exit status rather than timeout's 124 for "the limit was reached". --foreground
+  # signals train.py alone: without it timeout signals the whole process group, and a ptxas that
+  # XLA runs for a compile under way dies with it (train.py then checkpoints the chunk before).
+  timeout --foreground --preserve-status -s INT -k 120 "${SOAK_S:-300}" "$python" train.py "${sizes[@]}" --no-fused-eval \
     --output-dir "$run" > "$LOG_DIR/soak.log" 2>&1
   local rc=$?
   "$python" benchmarks/soak_memory.py "$run" > "$LOG_DIR/soak_memory.md" 2>&1 || rc=1

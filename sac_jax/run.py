@@ -6,7 +6,10 @@ directory holds config.json, progress.csv, system.csv, TensorBoard events, curve
 checkpoints/ (see sac_jax.checkpoint).
 
 SIGINT and SIGTERM let the current chunk finish, write a checkpoint and return; a second one stops
-at once, keeping the last complete checkpoint. Non-finite training values stop the run without
+at once, keeping the last complete checkpoint. A signal that arrives while a chunk compiles can
+also kill XLA's compiler processes (ptxas on a GPU; a terminal's Ctrl-C and `timeout` signal the
+whole process group), so that compile fails: the chunk never ran, and the previous chunk's state
+is checkpointed instead. Non-finite training values stop the run without
 checkpointing the bad state (sac_jax.guard).
 """
 
@@ -95,6 +98,19 @@ def _stop_on_signals() -> Iterator[_StopRequest]:
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+
+
+class _ChunkNotRun(Exception):
+    """A stop signal made the chunk's compile fail (see the module's docstring); it never ran."""
+
+
+def _stopped_compile(stop_request: _StopRequest, wait_s: float = 1.0) -> bool:
+    """After a JaxRuntimeError: whether a stop signal came with it. The error can reach Python
+    before the signal's handler has run, so this gives the handler up to `wait_s` to run."""
+    deadline = time.monotonic() + wait_s
+    while stop_request.signal_name is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return stop_request.signal_name is not None
 
 
 def _stderr_console() -> Console:
@@ -410,7 +426,10 @@ class _Training:
                 if should_stop is not None and should_stop(self.chunk):
                     stop_request.signal_name = "request"
                     break
-                last_return, rate = self._train_chunk(stop_request, last_return)
+                try:
+                    last_return, rate = self._train_chunk(stop_request, last_return)
+                except _ChunkNotRun:
+                    break
                 progress.update(
                     task,
                     completed=self.env_steps_after(self.chunk),
@@ -428,16 +447,31 @@ class _Training:
                 last_return = self.log_finished(last_return)
                 progress.update(task, last=_return_text(last_return))
 
+    def _run_chunk(self, stop_request: _StopRequest) -> tuple[Carry, dict]:
+        """The next chunk's carry and metrics; `_ChunkNotRun` where a stop signal failed its
+        compile, leaving the run as it was before the chunk."""
+        fused, chunk = self.fused, self.chunk
+        rows_before = None if fused is None else [dict(row) for row in fused.rows]
+        try:
+            if fused is None:
+                return self.trainer.train_chunk(self.carry)
+            control = fused.control(chunk, self.eval_keys(chunk), True, self.env_steps_after(chunk))
+            return self.trainer.train_chunk(self.carry, control)
+        except jax.errors.JaxRuntimeError:
+            if not _stopped_compile(stop_request):
+                raise
+            # Nothing ran, so nothing was donated: self.carry is intact. The evaluation that the
+            # control began is not under way either.
+            if fused is not None:
+                fused.rows = rows_before
+            raise _ChunkNotRun from None
+
     def _train_chunk(self, stop_request: _StopRequest, last_return: float) -> tuple[float, float]:
         """One chunk, its row (or its fused evaluation's start) and its checkpoint when one is due;
         the return to show and the chunk's env steps/s."""
-        schedule, trainer, fused, chunk = self.schedule, self.trainer, self.fused, self.chunk
+        schedule, fused, chunk = self.schedule, self.fused, self.chunk
         t0 = time.perf_counter()
-        if fused is None:
-            new_carry, metrics = trainer.train_chunk(self.carry)
-        else:
-            control = fused.control(chunk, self.eval_keys(chunk), True, self.env_steps_after(chunk))
-            new_carry, metrics = trainer.train_chunk(self.carry, control)
+        new_carry, metrics = self._run_chunk(stop_request)
         metrics = jax.device_get(metrics)
         self.carry = new_carry
         guard.check(metrics, self.seeds, self.variants)
@@ -483,7 +517,19 @@ def _train(
             if run.store is not None:
                 cleanup.callback(run.store.close)
             cleanup.callback(run.logger.close)
-            last_return = run.begin()
+            try:
+                last_return = run.begin()
+            except jax.errors.JaxRuntimeError:
+                if not _stopped_compile(stop_request):
+                    raise
+                kept = (
+                    f"nothing to resume: remove {run_dir} and start the run again"
+                    if run.saved_chunk is None
+                    else f"the last complete checkpoint is kept; resume with: {resume_command(run_dir)}"
+                )
+                raise Interrupted(
+                    f"stopped ({stop_request.signal_name}) while compiling, before a chunk ran; {kept}"
+                ) from None
             try:
                 run.train(stop_request, should_stop, last_return)
                 if run.saved_chunk != run.chunk:
@@ -495,6 +541,8 @@ def _train(
                 run.logger.flush()
                 _plot(job.config, run.log_dir)
 
+    except Interrupted:
+        raise
     except KeyboardInterrupt:
         if run.saved_chunk is None:
             raise Interrupted("interrupted again before the first checkpoint; nothing to resume") from None

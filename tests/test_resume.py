@@ -17,6 +17,7 @@ import subprocess
 import sys
 import time
 
+import jax
 import pytest
 import run_helpers as runs
 from rich.console import Console
@@ -254,6 +255,67 @@ def test_a_stop_during_a_chunk_checkpoints_before_its_evaluation(reference, tmp_
     second = run.resume(str(tmp_path / "run"), console=QUIET)
     assert runs.progress_rows(tmp_path / "run") == runs.progress_rows(reference.run_dir)
     runs.assert_trees_equal(second.carry, reference.carry)
+
+
+def _compile_failing_trainer(chunks: list, at_chunk: int, signum: int | None):
+    """make_trainer whose chunk `at_chunk` fails to compile as a GPU's does when a signal reaches
+    ptxas too: the signal (if any) is delivered, then XLA's error comes back and nothing runs."""
+    make_trainer = run.make_trainer
+
+    def trainer_factory(*args, **kwargs):
+        trainer = make_trainer(*args, **kwargs)
+
+        def train_chunk(carry, *control):
+            chunks.append(len(chunks) + 1)
+            if len(chunks) == at_chunk:
+                if signum is not None:
+                    os.kill(os.getpid(), signum)
+                raise jax.errors.JaxRuntimeError("INTERNAL: ptxas exited with non-zero error code 2")
+            return trainer.train_chunk(carry, *control)
+
+        return trainer._replace(train_chunk=train_chunk)
+
+    return trainer_factory
+
+
+@pytest.mark.parametrize("fused_eval", [False, True])
+def test_a_signal_that_fails_a_chunks_compile_checkpoints_the_chunk_before(tmp_path, monkeypatch, fused_eval):
+    """Ctrl-C in a terminal (or `timeout`'s signal) reaches the whole process group, XLA's ptxas
+    processes too, so the chunk under compilation fails instead of finishing. The run stops as if
+    the signal had come between chunks: the previous chunk's checkpoint, exit without a traceback,
+    and the resumed run is the uninterrupted one (with a fused evaluation, the one the failed chunk
+    was to begin starts again)."""
+    # A checkpoint every other chunk, so the stop writes one of its own, after the failed chunk
+    # had begun (and must forget) its fused evaluation.
+    short = dict(total_steps=3000, checkpoint_every=1000, fused_eval=fused_eval)
+    whole = run.start(runs.config(tmp_path / "whole", **short), console=QUIET)
+    chunks = []
+    monkeypatch.setattr(run, "make_trainer", _compile_failing_trainer(chunks, 4, signal.SIGINT))
+    first = run.start(runs.config(tmp_path / "run", **short), console=QUIET)
+    monkeypatch.undo()
+    assert first.stopped_by == "SIGINT" and chunks == [1, 2, 3, 4]
+    # Three chunks of 500 env steps ran: after the 1,000-step warm-up, or (fused: no prefill) from 0.
+    after_three_chunks = 1500 if fused_eval else 2500
+    assert checkpoint.CheckpointStore(tmp_path / "run", create=False).steps()[-1] == after_three_chunks
+    second = run.resume(str(tmp_path / "run"), console=QUIET)
+    runs.assert_trees_equal(second.carry, whole.carry)
+    assert runs.progress_rows(tmp_path / "run") == runs.progress_rows(whole.run_dir)
+
+
+def test_a_compile_error_without_a_signal_is_not_taken_for_a_stop(tmp_path, monkeypatch):
+    monkeypatch.setattr(run, "make_trainer", _compile_failing_trainer([], 2, None))
+    with pytest.raises(jax.errors.JaxRuntimeError, match="ptxas"):
+        run.start(runs.config(tmp_path / "run", total_steps=2000), console=QUIET)
+
+
+def test_a_signal_that_fails_the_first_compile_says_there_is_nothing_to_resume(tmp_path, monkeypatch):
+    def failing_begin(self):
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise jax.errors.JaxRuntimeError("INTERNAL: ptxas exited with non-zero error code 2")
+
+    monkeypatch.setattr(run._Training, "begin", failing_begin)
+    with pytest.raises(run.Interrupted, match=r"stopped \(SIGTERM\) while compiling.*nothing to resume"):
+        run.start(runs.config(tmp_path / "run"), console=QUIET)
 
 
 def _wait_for_write_in_progress(run_dir, process, timeout=300) -> bool:
