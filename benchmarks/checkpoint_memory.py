@@ -6,7 +6,9 @@
 Each variant puts a carry of the soak's size on the default device (a replay buffer of `--rows`
 Ant transitions, 64 float32 each, and an agent of 100 leaves of 256 x 256) and writes `--saves`
 checkpoints of it with the library's CheckpointStore, reading the process's resident set size
-(RSS) before the first and after every save:
+(RSS) before the first and after every save. Before each save after the first the carry is
+replaced by a new one on the device (a donated step, as a training chunk does), since JAX keeps an
+array's host copy once it has made one: saving the same arrays again copies nothing.
   library     what train.py does: malloc arenas capped at 2, then malloc_trim after every save
   no-trim     the arenas capped, no malloc_trim (train.py before the trim)
   arenas-128  glibc's own arena limit (MALLOC_ARENA_MAX=128, about 8 per core), no malloc_trim
@@ -88,11 +90,15 @@ def run_child(args) -> None:
     from sac_jax.checkpoint import CheckpointStore
 
     carry = jax.block_until_ready(make_carry(args.rows))
+    # The next chunk's carry in place of this one's, its buffers donated, as the training loop does.
+    next_carry = jax.jit(lambda tree: jax.tree.map(lambda x: x + 1, tree), donate_argnums=0)
     before = rss_mb()
     after, seconds = [], []
     with tempfile.TemporaryDirectory() as run_dir:
         store = CheckpointStore(run_dir, keep=3) if variant.checkpoint else None
         for i in range(args.saves):
+            if i:
+                carry = jax.block_until_ready(next_carry(carry))
             start = time.perf_counter()
             if store is not None:
                 store.save(i + 1, carry, dict(saves=i + 1))
