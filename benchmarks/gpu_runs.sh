@@ -8,12 +8,14 @@
 #   SOAK_S=600 benchmarks/gpu_runs.sh soak          # a longer soak
 #   LEVERS_VARIANTS="baseline tf32" benchmarks/gpu_runs.sh levers
 #   LEVERS_SHAPES=256x1 benchmarks/gpu_runs.sh levers   # batch 256 only: about 30 s a variant on an H200
-#   benchmarks/gpu_runs.sh --quick soak floor levers profile envs   # tiny sizes: checks the script on a CPU
+#   benchmarks/gpu_runs.sh ckpt soak                # where checkpoints' host memory goes, then the soak
+#   benchmarks/gpu_runs.sh --quick ckpt soak floor levers profile envs   # tiny sizes: checks the script on a CPU
 #
-# Stages: soak (train.py on Brax's Ant at 4,096 envs, stopped with SIGINT after $SOAK_S seconds, which
+# Stages: ckpt (checkpoint_memory.py: host memory over ten checkpoint saves of a soak-sized carry;
+# CKPT_VARIANTS picks variants), soak (train.py on Brax's Ant at 4,096 envs, stopped with SIGINT after $SOAK_S seconds, which
 # ends the chunk and writes a checkpoint, then benchmarks/soak_memory.py on it), floor
 # (update_floor.py), levers (update_levers.py), profile (profile_update.py), envs (env_throughput.py).
-# Limits in seconds: SOAK_S (300), FLOOR_S (150), LEVERS_S (300), PROFILE_S (150), ENVS_S (400).
+# Limits in seconds: CKPT_S (120), SOAK_S (300), FLOOR_S (150), LEVERS_S (300), PROFILE_S (150), ENVS_S (400).
 # RESULTS_DIR, when set, replaces benchmarks/results/ as where the scripts write their rows.
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -23,7 +25,7 @@ if [ "${1:-}" = "--quick" ]; then
   quick=1
   shift
 fi
-stages=(soak floor levers profile envs)
+stages=(ckpt soak floor levers profile envs)
 if [ $# -eq 0 ]; then
   echo "error: no stage given; name one or more of: ${stages[*]}" >&2
   exit 2
@@ -86,6 +88,12 @@ soak() {
   local rc=$?
   "$python" benchmarks/soak_memory.py "$run" > "$LOG_DIR/soak_memory.md" 2>&1 || rc=1
   return "$rc"
+}
+
+ckpt() {
+  local variants=()
+  [ -n "${CKPT_VARIANTS:-}" ] && read -r -a variants <<< "--variants $CKPT_VARIANTS"
+  limited ckpt "${CKPT_S:-120}" "$python" benchmarks/checkpoint_memory.py "${script_flags[@]}" "${variants[@]}"
 }
 
 floor() {

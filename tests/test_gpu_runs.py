@@ -18,8 +18,8 @@ def run_script(*args, log_dir, timeout=60):
 @pytest.mark.parametrize(
     "args, message",
     [
-        ((), "error: no stage given; name one or more of: soak floor levers profile envs"),
-        (("soak", "sok"), "error: unknown stage 'sok'; the stages are: soak floor levers profile envs"),
+        ((), "error: no stage given; name one or more of: ckpt soak floor levers profile envs"),
+        (("soak", "sok"), "error: unknown stage 'sok'; the stages are: ckpt soak floor levers profile envs"),
     ],
 )
 def test_bad_stages_are_refused_before_anything_runs_or_is_written(tmp_path, args, message):
@@ -43,11 +43,16 @@ def test_a_directory_holding_an_earlier_jobs_logs_is_refused_and_left_as_it_was(
 
 @pytest.mark.slow
 def test_quick_stages_run_and_each_gets_a_row(tmp_path):
-    result = run_script("--quick", "floor", "profile", log_dir=tmp_path / "logs", timeout=600)
+    result = run_script("--quick", "ckpt", "floor", "profile", log_dir=tmp_path / "logs", timeout=600)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     rows = (tmp_path / "logs" / "stages.md").read_text().splitlines()[2:]
-    assert [row.split("|")[1:3] for row in rows] == [[" floor ", " 0 "], [" profile ", " 0 "]]
+    assert [row.split("|")[1:3] for row in rows] == [
+        [" ckpt ", " 0 "],
+        [" floor ", " 0 "],
+        [" profile ", " 0 "],
+    ]
     assert sorted(os.listdir(tmp_path / "logs-results")) == [
+        "checkpoint_memory-cpu-quick.json",
         "profile_update-cpu-quick.json",
         "update_floor-cpu-quick.json",
     ]
