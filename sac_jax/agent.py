@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -15,6 +16,8 @@ from sac_jax.networks import Actor, Critic, Value
 from sac_jax.optimizers import adam_or_amsgrad
 from sac_jax.replay import Transition
 
+# SACConfig.matmul_precision's choices (each a name jax.default_matmul_precision takes).
+MATMUL_PRECISIONS = ("highest", "tensorfloat32", "bfloat16", "default")
 OPTIMIZERS: dict[str, Callable[[float], optax.GradientTransformation]] = {
     "adam": optax.adam,
     "amsgrad": optax.amsgrad,
@@ -370,7 +373,21 @@ def make_agent(
         loc, _ = actor.apply(state.actor_params, normalize(state, obs))
         return distributions.mode(loc)
 
-    chosen_update = value_update if config.algorithm == "value" else twin_q_update
+    def at_precision(fn):
+        """`fn` traced at config.matmul_precision: every matmul of the networks in it, forward and
+        backward, takes that precision (a trace-time setting, so it holds under jit and vmap)."""
+        if config.matmul_precision is None:
+            return fn
+
+        @functools.wraps(fn)
+        def traced_at_precision(*args):
+            with jax.default_matmul_precision(config.matmul_precision):
+                return fn(*args)
+
+        return traced_at_precision
+
+    act, act_deterministic = at_precision(act), at_precision(act_deterministic)
+    chosen_update = at_precision(value_update if config.algorithm == "value" else twin_q_update)
 
     def update(state: SACState, batch: Transition, key: jax.Array) -> tuple[SACState, Metrics]:
         """One gradient step of the configured algorithm, every sample weighted alike."""

@@ -63,6 +63,11 @@ class SACConfig:
     """Factor applied to rewards inside the critic target."""
     normalize_observations: bool = False
     """Normalise observations with running mean/std statistics kept in the agent's state."""
+    matmul_precision: str | None = None
+    """Precision of the networks' matmuls in the update and the policy: 'highest' (full float32),
+    'tensorfloat32', 'bfloat16' or 'default' (JAX's fastest for float32 on the device: TF32 on
+    recent NVIDIA GPUs). None keeps JAX's own setting (JAX_DEFAULT_MATMUL_PRECISION). The
+    environments' physics is not affected."""
 
 
 @dataclasses.dataclass(frozen=True)

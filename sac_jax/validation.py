@@ -8,7 +8,7 @@ import os
 import jax
 
 import envs
-from sac_jax.agent import OPTIMIZERS
+from sac_jax.agent import MATMUL_PRECISIONS, OPTIMIZERS
 from sac_jax.config import TrainConfig
 from sac_jax.networks import ACTIVATIONS, INITS
 
@@ -73,6 +73,9 @@ def validate(config: TrainConfig) -> None:
         raise ConfigError(f"--init {sac.init!r} is unknown; use one of {', '.join(INITS)}")
     if sac.optimizer not in OPTIMIZERS:
         raise ConfigError(f"--optimizer {sac.optimizer!r} is unknown; use one of {', '.join(OPTIMIZERS)}")
+    if sac.matmul_precision is not None and sac.matmul_precision not in MATMUL_PRECISIONS:
+        choices = ", ".join(MATMUL_PRECISIONS)
+        raise ConfigError(f"--matmul-precision {sac.matmul_precision!r} is unknown; use one of {choices}")
     if sac.algorithm not in ("twin_q", "value"):
         raise ConfigError(f"--algorithm {sac.algorithm!r} is unknown; use twin_q or value")
     if sac.shared_actor_forward and sac.algorithm != "twin_q":

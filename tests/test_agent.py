@@ -3,6 +3,7 @@
 import dataclasses
 
 import jax
+import jax.extend.core
 import jax.numpy as jnp
 import numpy as np
 import optax
@@ -235,3 +236,28 @@ def test_shared_actor_forward_computes_the_same_updates(policy_l2, key):
     assert not leaves_equal(reference[0].actor_params, two_passes.init(key).actor_params)
     for a, b in zip(jax.tree.leaves(reference), jax.tree.leaves(changed), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
+def _dot_precisions(jaxpr) -> list:
+    """The `precision` of every dot_general in `jaxpr` and the jaxprs nested in it."""
+    found = [eqn.params["precision"] for eqn in jaxpr.eqns if eqn.primitive.name == "dot_general"]
+    for sub in jax.extend.core.subjaxprs(jaxpr):
+        found += _dot_precisions(sub)
+    return found
+
+
+@pytest.mark.parametrize("precision, expected", [("highest", "HIGHEST"), ("bfloat16", "DEFAULT")])
+def test_matmul_precision_reaches_every_matmul_of_the_update_and_the_policy(precision, expected, key):
+    """A trace-time setting: forward and backward matmuls, whatever JAX's own default is."""
+    agent = make_agent(dataclasses.replace(CONFIG, matmul_precision=precision), OBS, ACT)
+    state, obs = agent.init(key), jnp.zeros((3, OBS))
+    with jax.default_matmul_precision("tensorfloat32"):  # the caller's setting, overridden
+        programs = [
+            jax.make_jaxpr(agent.update)(state, make_batch(key), key),
+            jax.make_jaxpr(agent.act)(state, obs, key),
+            jax.make_jaxpr(agent.act_deterministic)(state, obs),
+        ]
+    for program in programs:
+        precisions = _dot_precisions(program.jaxpr)
+        wanted = (jax.lax.Precision[expected],) * 2
+        assert precisions and all(p == wanted for p in precisions), precisions

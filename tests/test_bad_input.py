@@ -106,6 +106,12 @@ CASES = [
     ("unknown optimizer", "new", [*PENDULUM, "--optimizer", "sgdd"], ["--optimizer 'sgdd'", "amsgrad"]),
     ("unknown init", "new", [*PENDULUM, "--init", "xavier"], ["--init 'xavier'", "flax"]),
     (
+        "unknown matmul precision",
+        "new",
+        [*PENDULUM, "--matmul-precision", "fp8"],
+        ["--matmul-precision 'fp8'", "tensorfloat32"],
+    ),
+    (
         "unknown algorithm",
         "new",
         [*PENDULUM, "--algorithm", "sac1"],
