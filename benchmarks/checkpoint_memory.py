@@ -11,6 +11,8 @@ replaced by a new one on the device (a donated step, as a training chunk does), 
 array's host copy once it has made one: saving the same arrays again copies nothing.
   library     what train.py does: malloc arenas capped at 2, then malloc_trim after every save
   no-trim     the arenas capped, no malloc_trim (train.py before the trim)
+  gc-trim     the library's, with a full garbage collection before each malloc_trim: host copies
+              held only by objects in reference cycles are freed at the collection, not at the save
   arenas-128  glibc's own arena limit (MALLOC_ARENA_MAX=128, about 8 per core), no malloc_trim
   device-get  no checkpoint at all: the carry copied to host memory and dropped, arenas capped, so
               the copy's own share shows apart from orbax's
@@ -22,6 +24,7 @@ malloc holds freed only widens the spread. The JSON goes under benchmarks/result
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import subprocess
@@ -40,12 +43,14 @@ class Variant(NamedTuple):
     env: dict = {}  # environment variables of its process
     cap_arenas: bool = True
     trim: bool = False
+    collect: bool = False  # gc.collect() after each save, before the trim
     checkpoint: bool = True  # False: device_get the carry and drop it instead
 
 
 VARIANTS = {
     "library": Variant(trim=True),
     "no-trim": Variant(),
+    "gc-trim": Variant(trim=True, collect=True),
     "arenas-128": Variant(env={"MALLOC_ARENA_MAX": "128"}, cap_arenas=False),
     "device-get": Variant(checkpoint=False),
 }
@@ -105,6 +110,8 @@ def run_child(args) -> None:
             else:
                 host = jax.device_get(carry)
                 del host
+            if variant.collect:
+                gc.collect()
             if variant.trim:
                 release_free_memory()
             seconds.append(time.perf_counter() - start)
