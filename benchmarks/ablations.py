@@ -11,6 +11,8 @@ Studies and their variants (the report's, plus the buffer sampling it points to)
   activation    ReLU, SELU (with the SNN paper's LeCun-normal initialisation)
   time_feature  off, on, on with time-outs stored as terminations (Pardo et al.'s time-aware agent)
   sampling      uniform, emphasise recent experience (ERE), prioritised experience replay (PER)
+  precision     the networks' matmuls in full float32 or TF32 (--matmul-precision; not the report's:
+                TF32 makes the update faster on recent NVIDIA GPUs, and this asks what it costs learning)
 
 Every variant starts from `--base` (default `report`: the report's own algorithm and schedule, one
 env and one update per step; `classic` is today's twin-Q SAC at the same schedule) with the study's
@@ -86,6 +88,10 @@ STUDIES: dict[str, list[tuple[str, dict, dict]]] = {
         ("uniform", dict(replay_sampling="uniform"), {}),
         ("ERE", dict(replay_sampling="ere"), {}),
         ("PER", dict(replay_sampling="per"), {}),
+    ],
+    "precision": [
+        ("float32 matmuls", {}, dict(matmul_precision="highest")),
+        ("TF32 matmuls", {}, dict(matmul_precision="tensorfloat32")),
     ],
 }
 
