@@ -458,10 +458,14 @@ class _Training:
             control = fused.control(chunk, self.eval_keys(chunk), True, self.env_steps_after(chunk))
             return self.trainer.train_chunk(self.carry, control)
         except jax.errors.JaxRuntimeError:
-            if not _stopped_compile(stop_request):
+            # A failure of the chunk's run, not its compile, may have consumed the donated carry:
+            # then there is nothing to checkpoint, and the error stands.
+            leaves = jax.tree.leaves(self.carry)
+            carry_intact = not any(isinstance(x, jax.Array) and x.is_deleted() for x in leaves)
+            if not (carry_intact and _stopped_compile(stop_request)):
                 raise
-            # Nothing ran, so nothing was donated: self.carry is intact. The evaluation that the
-            # control began is not under way either.
+            # The compile failed, so nothing ran: self.carry is the previous chunk's, and the
+            # evaluation that the control began is not under way either.
             if fused is not None:
                 fused.rows = rows_before
             raise _ChunkNotRun from None
