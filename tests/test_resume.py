@@ -257,9 +257,10 @@ def test_a_stop_during_a_chunk_checkpoints_before_its_evaluation(reference, tmp_
     runs.assert_trees_equal(second.carry, reference.carry)
 
 
-def _compile_failing_trainer(chunks: list, at_chunk: int, signum: int | None):
+def _compile_failing_trainer(chunks: list, at_chunk: int, signum: int | None, consumed: bool = False):
     """make_trainer whose chunk `at_chunk` fails to compile as a GPU's does when a signal reaches
-    ptxas too: the signal (if any) is delivered, then XLA's error comes back and nothing runs."""
+    ptxas too: the signal (if any) is delivered, then XLA's error comes back and nothing runs.
+    `consumed`: the chunk fails while running instead, its donated carry already deleted."""
     make_trainer = run.make_trainer
 
     def trainer_factory(*args, **kwargs):
@@ -268,6 +269,9 @@ def _compile_failing_trainer(chunks: list, at_chunk: int, signum: int | None):
         def train_chunk(carry, *control):
             chunks.append(len(chunks) + 1)
             if len(chunks) == at_chunk:
+                if consumed:
+                    for leaf in jax.tree.leaves(carry):
+                        leaf.delete()
                 if signum is not None:
                     os.kill(os.getpid(), signum)
                 raise jax.errors.JaxRuntimeError("INTERNAL: ptxas exited with non-zero error code 2")
@@ -302,8 +306,11 @@ def test_a_signal_that_fails_a_chunks_compile_checkpoints_the_chunk_before(tmp_p
     assert runs.progress_rows(tmp_path / "run") == runs.progress_rows(whole.run_dir)
 
 
-def test_a_compile_error_without_a_signal_is_not_taken_for_a_stop(tmp_path, monkeypatch):
-    monkeypatch.setattr(run, "make_trainer", _compile_failing_trainer([], 2, None))
+@pytest.mark.parametrize("signum, consumed", [(None, False), (signal.SIGINT, True)])
+def test_an_error_is_not_taken_for_a_stop_without_a_signal_or_with_the_carry_gone(
+    tmp_path, monkeypatch, signum, consumed
+):
+    monkeypatch.setattr(run, "make_trainer", _compile_failing_trainer([], 2, signum, consumed))
     with pytest.raises(jax.errors.JaxRuntimeError, match="ptxas"):
         run.start(runs.config(tmp_path / "run", total_steps=2000), console=QUIET)
 
