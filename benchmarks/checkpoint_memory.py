@@ -63,11 +63,6 @@ class SoakCarry(NamedTuple):
     buffer: Any
 
 
-def rss_mb() -> float:
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
-
-
 def make_carry(rows: int) -> SoakCarry:
     import jax.numpy as jnp
 
@@ -87,6 +82,10 @@ def run_child(args) -> None:
     variant = VARIANTS[args.variant]
     sys.path.insert(0, ROOT)
     from sac_jax.host_memory import limit_malloc_arenas, release_free_memory
+    from sac_jax.resources import host_rss_bytes
+
+    def rss_mb() -> float:
+        return host_rss_bytes() / 2**20
 
     if variant.cap_arenas:
         limit_malloc_arenas()

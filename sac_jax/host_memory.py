@@ -23,16 +23,23 @@ M_ARENA_MAX = -8  # mallopt's parameter number in glibc's malloc.h
 ARENAS = 2
 
 
+def _glibc(name: str):
+    """The C library's function `name` on Linux, or None where it has none (not glibc, not Linux)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        return getattr(ctypes.CDLL(None), name)
+    except (OSError, AttributeError):
+        return None
+
+
 def limit_malloc_arenas(arenas: int = ARENAS) -> bool:
     """Caps glibc's malloc arenas at `arenas` for the rest of this process; True if it did.
 
     Does nothing where the user chose for themselves (`MALLOC_ARENA_MAX` in the environment, which
     glibc has already applied) or where the C library is not glibc (no `mallopt`)."""
-    if "MALLOC_ARENA_MAX" in os.environ or not sys.platform.startswith("linux"):
-        return False
-    try:
-        mallopt = ctypes.CDLL(None).mallopt
-    except (OSError, AttributeError):
+    mallopt = None if "MALLOC_ARENA_MAX" in os.environ else _glibc("mallopt")
+    if mallopt is None:
         return False
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
     return mallopt(M_ARENA_MAX, arenas) == 1
@@ -41,11 +48,8 @@ def limit_malloc_arenas(arenas: int = ARENAS) -> bool:
 def release_free_memory() -> bool:
     """Returns the pages of freed malloc blocks to the system (glibc's `malloc_trim(0)`); True if
     glibc released any. A no-op returning False where the C library has no `malloc_trim`."""
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        malloc_trim = ctypes.CDLL(None).malloc_trim
-    except (OSError, AttributeError):
+    malloc_trim = _glibc("malloc_trim")
+    if malloc_trim is None:
         return False
     malloc_trim.argtypes, malloc_trim.restype = [ctypes.c_size_t], ctypes.c_int
     return malloc_trim(0) == 1

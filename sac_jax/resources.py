@@ -75,11 +75,12 @@ def usage() -> dict[str, int | str]:
     return {
         "device_bytes_in_use": stats.get("bytes_in_use", ""),
         "device_peak_bytes": stats.get("peak_bytes_in_use", ""),
-        "host_rss_bytes": _host_rss(),
+        "host_rss_bytes": host_rss_bytes(),
     }
 
 
-def _host_rss() -> int | str:
+def host_rss_bytes() -> int | str:
+    """This process's resident set size in bytes; blank where /proc cannot tell."""
     try:
         with open("/proc/self/statm") as f:
             return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
