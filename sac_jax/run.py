@@ -35,7 +35,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 import envs
-from sac_jax import guard, replay, resources
+from sac_jax import compile_ahead, guard, replay, resources
 from sac_jax.checkpoint import CheckpointError, CheckpointStore
 from sac_jax.config import TrainConfig, to_dict
 from sac_jax.fused_rows import FusedRows, json_metrics, metrics_from_json
@@ -309,6 +309,8 @@ class _Training:
         self.chunk = first_chunk
         self.saved_chunk = first_chunk if restored is not None else None
         self.progress: Progress | None = None
+        # The first chunk's compile under way beside the warm-up and first evaluation (begin).
+        self.chunk_compile: compile_ahead.CompileAhead | None = None
 
     def env_steps_after(self, chunk: int) -> int:
         return self.schedule.env_steps_after(chunk, self.config.num_envs)
@@ -386,6 +388,8 @@ class _Training:
         config, trainer, fused = self.config, self.trainer, self.fused
         if not self.restored:
             self.carry = trainer.init(agent_keys(config))
+            if fused is None:  # a fused run compiles its first chunk alone: nothing runs before it
+                self.chunk_compile = compile_ahead.start(trainer.train_chunk, self.carry)
             if self.schedule.prefill_steps:  # none in a fused run: its first chunk collects the warm-up
                 self.carry = trainer.prefill(self.carry)
             if fused is None:
@@ -403,6 +407,8 @@ class _Training:
             )
         elif "pending_row" in self.record:  # the row of the chunk a stop checkpointed unevaluated
             pending = self.record["pending_row"]
+            if fused is None:
+                self.chunk_compile = compile_ahead.start(trainer.train_chunk, self.carry)
             metrics = metrics_from_json(pending["metrics"])
             return self.evaluate(self.chunk, metrics, pending["rate"])
         return float("nan")
@@ -452,6 +458,7 @@ class _Training:
         compile, leaving the run as it was before the chunk."""
         fused, chunk = self.fused, self.chunk
         rows_before = None if fused is None else [dict(row) for row in fused.rows]
+        self.wait_for_chunk_compile()
         try:
             if fused is None:
                 return self.trainer.train_chunk(self.carry)
@@ -469,6 +476,13 @@ class _Training:
             if fused is not None:
                 fused.rows = rows_before
             raise _ChunkNotRun from None
+
+    def wait_for_chunk_compile(self) -> None:
+        """Until the first chunk's compile ahead (if any) has ended: calling the chunk while it runs
+        would compile the same program a second time."""
+        if self.chunk_compile is not None:
+            self.chunk_compile.wait()
+            self.chunk_compile = None
 
     def _train_chunk(self, stop_request: _StopRequest, last_return: float) -> tuple[float, float]:
         """One chunk, its row (or its fused evaluation's start) and its checkpoint when one is due;
@@ -521,6 +535,9 @@ def _train(
             if run.store is not None:
                 cleanup.callback(run.store.close)
             cleanup.callback(run.logger.close)
+            # Never leave with XLA compiling on another thread: the interpreter's exit would pull
+            # the backend out from under it.
+            cleanup.callback(run.wait_for_chunk_compile)
             try:
                 last_return = run.begin()
             except jax.errors.JaxRuntimeError:
