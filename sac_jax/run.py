@@ -388,8 +388,7 @@ class _Training:
         config, trainer, fused = self.config, self.trainer, self.fused
         if not self.restored:
             self.carry = trainer.init(agent_keys(config))
-            if fused is None:  # a fused run compiles its first chunk alone: nothing runs before it
-                self.chunk_compile = compile_ahead.start(trainer.train_chunk, self.carry)
+            self.compile_chunk_ahead()
             if self.schedule.prefill_steps:  # none in a fused run: its first chunk collects the warm-up
                 self.carry = trainer.prefill(self.carry)
             if fused is None:
@@ -407,8 +406,7 @@ class _Training:
             )
         elif "pending_row" in self.record:  # the row of the chunk a stop checkpointed unevaluated
             pending = self.record["pending_row"]
-            if fused is None:
-                self.chunk_compile = compile_ahead.start(trainer.train_chunk, self.carry)
+            self.compile_chunk_ahead()
             metrics = metrics_from_json(pending["metrics"])
             return self.evaluate(self.chunk, metrics, pending["rate"])
         return float("nan")
@@ -476,6 +474,12 @@ class _Training:
             if fused is not None:
                 fused.rows = rows_before
             raise _ChunkNotRun from None
+
+    def compile_chunk_ahead(self) -> None:
+        """Starts the first chunk's compile beside the warm-up and evaluation that come before it.
+        A fused run has neither before its first chunk, so it compiles that chunk alone."""
+        if self.fused is None:
+            self.chunk_compile = compile_ahead.start(self.trainer.train_chunk, self.carry)
 
     def wait_for_chunk_compile(self) -> None:
         """Until the first chunk's compile ahead (if any) has ended: calling the chunk while it runs
