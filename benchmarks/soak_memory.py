@@ -19,9 +19,10 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import os
 import sys
+
+from sac_jax.config import checkpoint_chunks
 
 QUANTITIES = (
     ("device_bytes_in_use", "device in use"),
@@ -50,14 +51,14 @@ def growth(rows: list[dict], name: str, start: int = 1) -> tuple[float, float] |
 def first_row_after_the_first_checkpoint(rows: list[dict], config: dict) -> int | None:
     """The index of the first row measured after the first checkpoint was written, from the run's
     config: rows[0] follows the warm-up and rows[k] the k-th chunk (a run without fused
-    evaluation), and a checkpoint follows every ceil(checkpoint_every / chunk's env steps)-th chunk
-    (sac_jax/run.py). None where that cannot be told: a fused run, or too few rows."""
+    evaluation), and a checkpoint follows every checkpoint_chunks-th chunk, the rule sac_jax/run.py
+    follows. None where that cannot be told: a fused run, or too few rows."""
     if config.get("fused_eval") or len(rows) < 3:
         return None
     chunk_env_steps = rows[2]["env_steps"] - rows[1]["env_steps"]
     if chunk_env_steps <= 0:
         return None
-    every = max(1, math.ceil(config["checkpoint_every"] / chunk_env_steps))
+    every = checkpoint_chunks(config["checkpoint_every"], chunk_env_steps)
     return every + 1 if every + 1 < len(rows) else None
 
 

@@ -7,6 +7,7 @@ Every field's docstring is its `--help` text in `train.py`. Derived values come 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 
 @dataclasses.dataclass(frozen=True)
@@ -194,6 +195,11 @@ class TrainConfig:
             return None
         field, values = self.variants
         return field, [v for v in values for _ in range(self.num_seeds)]
+
+
+def checkpoint_chunks(checkpoint_every: int, chunk_env_steps: int) -> int:
+    """Chunks between checkpoints: checkpoint_every env steps rounded up to whole chunks, at least one."""
+    return max(1, math.ceil(checkpoint_every / chunk_env_steps))
 
 
 def to_dict(config: TrainConfig) -> dict:

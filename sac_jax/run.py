@@ -19,7 +19,6 @@ import contextlib
 import dataclasses
 import datetime
 import json
-import math
 import os
 import signal
 import tempfile
@@ -37,7 +36,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 import envs
 from sac_jax import compile_ahead, guard, replay, resources
 from sac_jax.checkpoint import CheckpointError, CheckpointStore
-from sac_jax.config import TrainConfig, to_dict
+from sac_jax.config import TrainConfig, checkpoint_chunks, to_dict
 from sac_jax.fused_rows import FusedRows, json_metrics, metrics_from_json
 from sac_jax.host_memory import release_free_memory
 from sac_jax.logger import RunLogger
@@ -279,7 +278,7 @@ class _Training:
         self.seeds, self.variants = config.agent_seeds(), config.agent_variants()
         self.eval_key = jax.random.PRNGKey(config.seed + 1_000_003)
         self.chunk_env_steps = self.schedule.chunk_steps * config.num_envs
-        self.checkpoint_chunks = max(1, math.ceil(config.checkpoint_every / self.chunk_env_steps))
+        self.checkpoint_chunks = checkpoint_chunks(config.checkpoint_every, self.chunk_env_steps)
         # Processes other than 0 (under jax.distributed) log into a scratch directory of their own.
         primary = jax.process_index() == 0
         self.log_dir = run_dir if primary else tempfile.mkdtemp(prefix="sac-jax-process-")
