@@ -20,10 +20,10 @@ def run_script(*args, log_dir, timeout=60, **settings):
 @pytest.mark.parametrize(
     "args, message",
     [
-        ((), "error: no stage given; name one or more of: ckpt soak floor levers profile envs fast"),
+        ((), "error: no stage given; name one or more of: ckpt soak serial floor levers profile envs fast"),
         (
             ("soak", "sok"),
-            "error: unknown stage 'sok'; the stages are: ckpt soak floor levers profile envs fast",
+            "error: unknown stage 'sok'; the stages are: ckpt soak serial floor levers profile envs fast",
         ),
     ],
 )
@@ -76,3 +76,20 @@ def test_the_fast_stage_runs_one_process_per_update_count_at_once(tmp_path):
     assert updates == {1, 2}
     log = (tmp_path / "logs" / "fast.log").read_text()
     assert "== 1 updates per batched step" in log and "== 2 updates per batched step" in log
+
+
+@pytest.mark.slow
+def test_the_serial_stage_reports_both_set_up_times_next_to_each_other(tmp_path):
+    result = run_script("--quick", "soak", "serial", log_dir=tmp_path / "logs", timeout=900)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    lines = (tmp_path / "logs" / "setup_time.md").read_text().splitlines()
+    assert lines[0] == "seconds to the first row after the first chunk:"
+    seconds = {line.split(":")[0].strip(): float(line.split(":")[1]) for line in lines[1:]}
+    assert set(seconds) == {"compiled ahead (the soak)", "compiled after the warm-up"}
+    assert all(value > 0 for value in seconds.values())
+    with open(tmp_path / "logs" / "serial" / "progress.csv") as f:
+        steps = [int(row.split(",")[0]) for row in f.read().splitlines()[1:]]
+    # The warm-up's row and the first chunk's, then the run ends.
+    assert steps == [400, 1200]
+    with open(tmp_path / "logs" / "serial" / "config.json") as f:
+        assert json.load(f)["total_steps"] == 1200
