@@ -7,6 +7,7 @@ sets `egl` unless the variable is already set.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -64,7 +65,12 @@ def frames(mj_model, qpos: np.ndarray, width: int = 640, height: int = 480) -> n
 def write_mp4(path: str, images: Sequence[np.ndarray], fps: float) -> None:
     import imageio.v2 as imageio
 
-    imageio.mimwrite(path, list(images), fps=fps, codec="libx264", macro_block_size=8)
+    # imageio-ffmpeg starts ffmpeg through subprocess, whose child execs at once and runs no Python,
+    # so JAX's warning at every fork of a process that holds its threads (a deadlock in the child)
+    # does not apply; without the filter `play --video` printed it on every video.
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called", category=RuntimeWarning)
+        imageio.mimwrite(path, list(images), fps=fps, codec="libx264", macro_block_size=8)
 
 
 def check_html(env) -> None:

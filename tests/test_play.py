@@ -42,6 +42,9 @@ def test_exported_policy_gives_the_training_time_actions(trained):
     assert older.env_steps == 2000 and not np.allclose(older(obs), load_policy(str(trained))(obs))
 
 
+# This process holds JAX's threads, and starting play (and ffmpeg, to read the video back) forks it;
+# the children exec at once, so JAX's fork warning does not apply here. Play's own stays checked below.
+@pytest.mark.filterwarnings(r"ignore:os\.fork\(\) was called:RuntimeWarning")
 def test_play_prints_returns_and_writes_a_video_of_one_episode(trained, tmp_path):
     import imageio.v2 as imageio
 
@@ -57,6 +60,7 @@ def test_play_prints_returns_and_writes_a_video_of_one_episode(trained, tmp_path
     )
     assert result.returncode == 0, result.stderr
     assert "3 deterministic episodes: return mean" in result.stdout and "at 3,000 env steps" in result.stdout
+    assert "os.fork() was called" not in result.stderr  # ffmpeg's start is no deadlock; no warning
     reader = imageio.get_reader(str(video))
     # Pendulum episodes are 200 steps: the first state and one frame after each step.
     assert reader.count_frames() == 201
