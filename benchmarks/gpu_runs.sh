@@ -129,7 +129,7 @@ serial() {
     echo "seconds to the first row after the first chunk:"
     echo "  compiled ahead (the soak):  $(first_chunk_row_s "$LOG_DIR/soak")"
     echo "  compiled after the warm-up: $(first_chunk_row_s "$run")"
-  } | tee -a "$LOG_DIR/serial.log" > "$LOG_DIR/setup_time.md"
+  } > "$LOG_DIR/setup_time.md"  # printed once, after the stages
   return "$rc"
 }
 
