@@ -10,9 +10,10 @@ gradients are averaged across devices, so one update is one update of the global
   weak    the work per device is fixed: Brax's published SAC setting per device (128 envs, batch
           512, 64 updates per batched env step, 1,048,576 replay rows), so N devices step 128 N envs
           with a global batch of 512 N. Ideal: every count takes the same time per chunk.
-  strong  the global work is fixed: the weak setting of the largest count, split over 1 .. N
-          devices. Ideal: N devices take 1/N of one device's time per chunk. Its row at the largest
-          count is the weak row of that count (the same program), measured once.
+  strong  the global work is fixed: the weak setting of the largest count (or of --strong-of M),
+          split over 1 .. N devices. Ideal: N devices take 1/N of one device's time per chunk. Its
+          row at that count is the weak row of the count (the same program), measured once when
+          both modes run.
 For both, efficiency = env steps/s on N devices / (N x env steps/s on one device of the same mode).
 The chunks after the first are timed, so compile time is excluded; it is reported on its own.
 Prints a table last and writes JSON to benchmarks/results/ after every row, so a job stopped at its
@@ -115,6 +116,11 @@ def main() -> None:
     parser.add_argument(
         "--counts", type=int, nargs="+", help="device counts (default: 1, 2, 4, 8 of those visible)"
     )
+    parser.add_argument(
+        "--strong-of",
+        type=int,
+        help="strong mode: the global setting of this many devices (default: the largest count)",
+    )
     parser.add_argument("--chunks", type=int, default=3, help="timed chunks per row")
     parser.add_argument("--chunk-steps", type=int, help="batched env steps per chunk (default 200)")
     parser.add_argument("--quick", action="store_true", help="tiny sizes on the pendulum, for a CPU check")
@@ -136,13 +142,16 @@ def main() -> None:
         per_device["chunk_steps"] = args.chunk_steps
     env = "pendulum" if args.quick else args.env
     largest = counts[-1]
+    strong_of = largest if args.strong_of is None else args.strong_of
+    if strong_of < 1:
+        fail(f"--strong-of {strong_of} is not a device count; pass at least 1")
 
     plan = []  # (mode, devices, setting)
     for mode in args.modes:
         for n in counts:
-            if mode == "strong" and n == largest and "weak" in args.modes:
-                continue  # the weak row of the largest count: the same program
-            setting = scaled(per_device, n if mode == "weak" else largest)
+            if mode == "strong" and n == strong_of and "weak" in args.modes:
+                continue  # the weak row of that count: the same program
+            setting = scaled(per_device, n if mode == "weak" else strong_of)
             plan.append((mode, n, setting))
     for mode, n, setting in plan:  # every row's config checked before the first compile
         try:
@@ -176,13 +185,16 @@ def main() -> None:
                 **result,
             )
         )
-        if mode == "weak" and n == largest and "strong" in args.modes:
+        if mode == "weak" and n == strong_of and "strong" in args.modes:
             rows.append(dict(rows[-1], mode="strong", same_program_as="weak"))
         rows.sort(key=lambda r: (args.modes.index(r["mode"]), r["devices"]))
         path = write_rows(args.out, "scaling", meta, with_efficiency(rows), "-quick" if args.quick else "")
         print(result | dict(mode=mode, devices=n), flush=True)
 
-    print(f"\nscaling of the training loop on {meta['device']} x {largest} ({env}, commit {meta['commit']})")
+    print(
+        f"\nscaling of the training loop on {meta['device']}, up to {largest} device(s) "
+        f"({env}, commit {meta['commit']})"
+    )
     print(
         f"{'mode':6} {'devices':>7} {'envs':>6} {'batch':>6} {'env steps/s':>12} {'updates/s':>10} "
         f"{'chunk s':>8} {'efficiency':>10} {'compile s':>9}"
