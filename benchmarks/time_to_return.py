@@ -99,6 +99,11 @@ def main() -> None:
         should_stop=lambda chunk: time.perf_counter() - started > args.budget_s,
     )
     shutil.rmtree(os.path.join(run_dir, "checkpoints"), ignore_errors=True)  # large; not a result
+    if result.stopped_by is not None:  # the run printed a resume command for what was just removed
+        print(
+            "its checkpoints are removed (a benchmark keeps none), so that run cannot be resumed",
+            file=sys.stderr,
+        )
     progress = os.path.join(run_dir, "progress.csv")
     hits, finals = first_reaching(progress, args.target), final_returns(progress)
     summary = dict(
