@@ -114,7 +114,8 @@ def make_agent(
         own. Inside shard_map a replicated input differentiated against per-device data gets the
         *sum* of the devices' gradients (the transpose of the implicit broadcast); marked as
         per-device first, each gradient is local and `across` takes the mean. The identity on one
-        device."""
+        device, and under shard_map(check_vma=False), as the trainer runs it (sharding.py), where
+        no implicit broadcast exists and a gradient is local already."""
         return params if axis_name is None else jax.lax.pcast(params, axis_name, to="varying")
 
     def td_abs(q: jax.Array, target: jax.Array) -> jax.Array:

@@ -69,8 +69,14 @@ def compile_programs(config: TrainConfig, devices: list, init, prefill, train_ch
         )
     specs = carry_specs(config.replay_sampling == "per", fused)
 
+    # check_vma=False: mujoco-mjx's constraint solver does not trace under JAX's varying-axes checks
+    # (its line search's lax.cond returns a constant False in one branch and a per-device flag in
+    # the other), so every env with contacts or limits failed to compile. Without the checks no
+    # implicit broadcast is inserted either, so a gradient taken inside is each device's own and
+    # the update's pmean makes it the global batch's (agent.make_agent; tests/test_multidevice.py).
     def sharded(f, in_specs, out_specs, **jit_options):
-        return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=in_specs, out_specs=out_specs), **jit_options)
+        program = jax.shard_map(f, mesh=mesh, in_specs=in_specs, out_specs=out_specs, check_vma=False)
+        return jax.jit(program, **jit_options)
 
     # Metrics and evaluation results are the same on every device (the update averages them, and
     # every device evaluates the same episodes with the same agent), hence replicated: P().

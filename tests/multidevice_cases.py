@@ -7,6 +7,7 @@ is fixed when JAX starts). Each case raises on failure and prints one JSON line 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import os
 import sys
@@ -36,7 +37,8 @@ def _assert_close(a, b, rtol=1e-5, atol=1e-6) -> None:
 
 def update() -> dict:
     """Three updates on len(devices) devices (shard_map, each device batch/N rows) against the
-    one-device update on the global batch whose noise is drawn in the same N blocks."""
+    one-device update on the global batch whose noise is drawn in the same N blocks; under
+    shard_map's varying-axes checks (a caller's default) and without them (the trainer's)."""
     from sac_jax.agent import make_agent
     from sac_jax.config import SACConfig
 
@@ -44,7 +46,7 @@ def update() -> dict:
     mesh = Mesh(np.array(jax.devices()), ("data",))
     out = {}
     cases = {"twin_q": ("twin_q", False), "value": ("value", False), "twin_q-shared": ("twin_q", True)}
-    for name, (algorithm, shared) in cases.items():
+    for (name, (algorithm, shared)), check_vma in itertools.product(cases.items(), (True, False)):
         config = SACConfig(
             hidden_sizes=(16, 16),
             batch_size=BATCH,
@@ -55,7 +57,13 @@ def update() -> dict:
         sharded = make_agent(config, OBS, ACT, axis_name="data")
         reference = make_agent(config, OBS, ACT, noise_shards=n)
         step = jax.jit(
-            jax.shard_map(sharded.update, mesh=mesh, in_specs=(P(), P("data"), P()), out_specs=(P(), P()))
+            jax.shard_map(
+                sharded.update,
+                mesh=mesh,
+                in_specs=(P(), P("data"), P()),
+                out_specs=(P(), P()),
+                check_vma=check_vma,
+            )
         )
         state_n = state_1 = reference.init(jax.random.PRNGKey(0))
         for i in range(3):
@@ -122,6 +130,23 @@ def trainer(mode: str = "data", sampling: str = "uniform") -> dict:
         assert carry.sac.log_alpha.sharding.spec[0] == "devices"  # one seed per device
         assert len(carry.sac.log_alpha.sharding.device_set) == jax.device_count()
     return {"critic_loss": float(np.mean(metrics["critic_loss"]))}
+
+
+def mjx_env(name: str) -> dict:
+    """A data-parallel run's first programs (init and the warm-up's steps) on an MJX task whose
+    constraint solver runs: they trace and run on every device."""
+    import envs
+    from sac_jax.config import SACConfig, TrainConfig
+    from sac_jax.loop import make_trainer, seed_keys
+
+    config = TrainConfig(**dict(SMALL, env=name), sac=SACConfig(hidden_sizes=(8,), batch_size=16))
+    t = make_trainer(config, envs.make(name))
+    carry = t.prefill(t.init(seed_keys(0, 2)))
+    assert carry.env_state.obs.sharding.spec[1] == "devices"
+    # The warm-up's transitions, split over the devices' replay shards.
+    assert int(np.asarray(carry.buffer.size)[0]) == config.learning_starts // jax.device_count()
+    assert np.all(np.isfinite(np.asarray(carry.buffer.data.next_obs)))
+    return {"rows": int(np.asarray(carry.buffer.size)[0])}
 
 
 def fused(mode: str) -> dict:

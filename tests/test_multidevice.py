@@ -51,6 +51,11 @@ def test_a_short_pendulum_run_on_four_devices(mode, sampling):
     assert result["critic_loss"] > 0
 
 
+def test_an_mjx_task_with_a_constraint_solver_runs_data_parallel():
+    """mujoco-mjx's solver failed JAX's varying-axes checks under shard_map (sharding.py)."""
+    assert run_case("mjx_env", "inverted_double_pendulum", devices=2)["rows"] == 100
+
+
 @pytest.mark.parametrize("mode", ["data", "seeds"])
 def test_a_fused_evaluation_on_four_devices_is_the_separate_one(mode):
     assert np.isfinite(run_case("fused", mode)["return"])
