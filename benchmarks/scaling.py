@@ -27,18 +27,17 @@ import dataclasses
 import os
 import subprocess
 import sys
-import time
 
 import jax
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from throughput import BRAX_SETTING, commit, device_name, ours_config, write_rows  # noqa: E402
+from throughput import BRAX_SETTING, commit, device_name, ours_config, time_chunks, write_rows  # noqa: E402
 
 import envs  # noqa: E402
 from sac_jax.config import TrainConfig  # noqa: E402
-from sac_jax.loop import make_trainer, seed_keys  # noqa: E402
+from sac_jax.loop import make_trainer  # noqa: E402
 from sac_jax.validation import ConfigError, validate  # noqa: E402
 
 # Per device, for the weak mode; the strong mode multiplies it by the largest count.
@@ -67,16 +66,7 @@ def row_config(env: str, setting: dict, devices: int) -> TrainConfig:
 def measure(env_name: str, config: TrainConfig, chunks: int) -> dict:
     """Env steps/s and updates/s of `chunks` training chunks after a first one that compiles."""
     trainer = make_trainer(config, envs.make(env_name))
-    start = time.perf_counter()
-    carry = trainer.prefill(trainer.init(seed_keys(0, 1)))
-    carry, _ = trainer.train_chunk(carry)
-    jax.block_until_ready(carry)
-    warmup_s = time.perf_counter() - start
-    t0 = time.perf_counter()
-    for _ in range(chunks):
-        carry, metrics = trainer.train_chunk(carry)
-    jax.block_until_ready((carry, metrics))
-    elapsed = time.perf_counter() - t0
+    warmup_s, elapsed = time_chunks(trainer, 1, chunks)
     batched_steps = chunks * trainer.schedule.chunk_steps
     return dict(
         warmup_and_compile_s=round(warmup_s, 2),

@@ -91,21 +91,27 @@ def ours_config(env: str, setting: dict, num_seeds: int = 1) -> TrainConfig:
     )
 
 
-def bench_ours(
-    env_name: str, setting: dict, chunks: int, num_seeds: int = 1, check_finite: bool = True
-) -> dict:
-    config = ours_config(env_name, setting, num_seeds)
-    trainer = make_trainer(config, envs.make(env_name), check_finite=check_finite)
+def time_chunks(trainer, num_seeds: int, chunks: int) -> tuple[float, float]:
+    """Seconds of the set-up with the first training chunk (which compiles it), and of `chunks`
+    training chunks after it."""
     start = time.perf_counter()
     carry = trainer.prefill(trainer.init(seed_keys(0, num_seeds)))
-    carry, _ = trainer.train_chunk(carry)  # compiles the chunk
+    carry, _ = trainer.train_chunk(carry)
     jax.block_until_ready(carry)
     warmup_s = time.perf_counter() - start
     t0 = time.perf_counter()
     for _ in range(chunks):
         carry, metrics = trainer.train_chunk(carry)
     jax.block_until_ready((carry, metrics))
-    elapsed = time.perf_counter() - t0
+    return warmup_s, time.perf_counter() - t0
+
+
+def bench_ours(
+    env_name: str, setting: dict, chunks: int, num_seeds: int = 1, check_finite: bool = True
+) -> dict:
+    config = ours_config(env_name, setting, num_seeds)
+    trainer = make_trainer(config, envs.make(env_name), check_finite=check_finite)
+    warmup_s, elapsed = time_chunks(trainer, num_seeds, chunks)
     env_steps = chunks * trainer.schedule.chunk_steps * config.num_envs
     return dict(
         impl="ours",
