@@ -97,10 +97,9 @@ class AgentSteps:
     def step_envs(self, env_state: State, action: jax.Array) -> State:
         """One step of a batch of envs; the resets of ended episodes are computed only in steps where
         one ended in some agent's batch (the agents' vmap axis is named, so the condition is one).
-        Data-parallel, a collective over the vmap axis inside shard_map fails in JAX's `pvary`
-        (jax 0.10.2: it keeps only mesh axes), so there the condition stays per agent: a select,
-        computing the resets at every step as before."""
-        return self.train_env.step_batch(env_state, action, axis_names=() if self.axis else (AGENTS,))
+        Data-parallel, each device takes its own condition over its own envs; the `pmax` over the
+        vmap axis needs shard_map's varying-axes checks off (sharding.py turns them off)."""
+        return self.train_env.step_batch(env_state, action, axis_names=(AGENTS,))
 
     def collect(self, carry: Carry) -> Carry:
         action, key = self.training_actions(carry)

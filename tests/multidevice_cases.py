@@ -102,8 +102,9 @@ def _replicas_equal(tree) -> None:
 
 
 def trainer(mode: str = "data", sampling: str = "uniform") -> dict:
-    """Two chunks of a 2-seed pendulum run on every device: finite metrics, and in data mode the
-    agents (parameters, optimiser states, normaliser) the same on every device."""
+    """Two chunks of a 2-seed pendulum run on every device: the resets behind a cond, finite
+    metrics, and in data mode the agents (parameters, optimiser states, normaliser) the same on
+    every device."""
     import envs
     from sac_jax.config import SACConfig, TrainConfig
     from sac_jax.loop import make_trainer, seed_keys
@@ -112,7 +113,11 @@ def trainer(mode: str = "data", sampling: str = "uniform") -> dict:
     seeds = 2 if mode == "data" else jax.device_count()
     config = TrainConfig(**SMALL, num_seeds=seeds, device_mode=mode, replay_sampling=sampling, sac=sac)
     t = make_trainer(config, envs.make("pendulum"))
-    carry = t.prefill(t.init(seed_keys(0, seeds)))
+    carry = t.init(seed_keys(0, seeds))
+    # The resets sit behind one real cond per step; a condition that varied over the agents'
+    # vmap axis would have turned it into a select computing them at every step.
+    assert "cond[" in str(jax.make_jaxpr(t.prefill)(carry)), "the batched step's resets lost their cond"
+    carry = t.prefill(carry)
     for _ in range(t.schedule.num_chunks):
         carry, metrics = t.train_chunk(carry)
         for name, value in metrics.items():
