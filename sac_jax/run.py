@@ -5,11 +5,11 @@ complete checkpoint, and the continuation is the same computation as the uninter
 directory holds config.json, progress.csv, system.csv, TensorBoard events, curve.png and
 checkpoints/ (see sac_jax.checkpoint).
 
-SIGINT and SIGTERM let the current chunk finish, write a checkpoint and return; a second one stops
-at once, keeping the last complete checkpoint. A signal that arrives while a chunk compiles can
-also kill XLA's compiler processes (ptxas on a GPU; a terminal's Ctrl-C and `timeout` signal the
-whole process group), so that compile fails: the chunk never ran, and the previous chunk's state
-is checkpointed instead. Non-finite training values stop the run without
+SIGINT and SIGTERM (sac_jax.stop_signals) let the current chunk finish, write a checkpoint and
+return; a second one stops at once, keeping the last complete checkpoint. A signal that arrives
+while a chunk compiles can also kill XLA's compiler processes (ptxas on a GPU; a terminal's Ctrl-C
+and `timeout` signal the whole process group), so that compile fails: the chunk never ran, and the
+previous chunk's state is checkpointed instead. Non-finite training values stop the run without
 checkpointing the bad state (sac_jax.guard).
 """
 
@@ -20,10 +20,9 @@ import dataclasses
 import datetime
 import json
 import os
-import signal
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -31,10 +30,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax.experimental import multihost_utils
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import Progress
 
 import envs
-from sac_jax import compile_ahead, guard, replay, resources
+from sac_jax import compile_ahead, guard, replay, resources, stop_signals, terminal
 from sac_jax.checkpoint import CheckpointError, CheckpointStore
 from sac_jax.config import TrainConfig, checkpoint_chunks, to_dict
 from sac_jax.fused_rows import FusedRows, json_metrics, metrics_from_json
@@ -72,50 +71,8 @@ def resume_command(run_dir: str) -> str:
     return f"python train.py --resume {run_dir}"
 
 
-class _StopRequest:
-    """Set by SIGINT/SIGTERM; a second signal raises KeyboardInterrupt at once."""
-
-    def __init__(self):
-        self.signal_name: str | None = None
-
-    def __call__(self, signum, frame) -> None:
-        if self.signal_name is not None:
-            raise KeyboardInterrupt
-        self.signal_name = signal.Signals(signum).name
-
-
-@contextlib.contextmanager
-def _stop_on_signals() -> Iterator[_StopRequest]:
-    request = _StopRequest()
-    try:
-        previous = {s: signal.signal(s, request) for s in (signal.SIGINT, signal.SIGTERM)}
-    except ValueError:  # not the main thread: leave signals alone
-        yield request
-        return
-    try:
-        yield request
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-
-
 class _ChunkNotRun(Exception):
     """A stop signal made the chunk's compile fail (see the module's docstring); it never ran."""
-
-
-def _stopped_compile(stop_request: _StopRequest, wait_s: float = 1.0) -> bool:
-    """After a JaxRuntimeError: whether a stop signal came with it. The error can reach Python
-    before the signal's handler has run, so this gives the handler up to `wait_s` to run."""
-    deadline = time.monotonic() + wait_s
-    while stop_request.signal_name is None and time.monotonic() < deadline:
-        time.sleep(0.02)
-    return stop_request.signal_name is not None
-
-
-def _stderr_console() -> Console:
-    # soft_wrap: a line longer than the console stays one line; in a log file rich would otherwise
-    # break it at 80 columns.
-    return Console(stderr=True, soft_wrap=True)
 
 
 def _devices(config: TrainConfig, trainer: Trainer) -> str:
@@ -157,7 +114,7 @@ def start(
 
     `should_stop(chunk)`, asked before each chunk (for tests and wall-clock budgets), ends the run
     early like a stop signal, except that a fused run first finishes the evaluations under way."""
-    console = console or _stderr_console()
+    console = console or terminal.stderr_console()
     primary = jax.process_index() == 0  # under jax.distributed only process 0 writes the run dir
     validate(config if primary else dataclasses.replace(config, output_dir=None))
     run_dir = config.output_dir or default_run_dir(config)
@@ -197,7 +154,7 @@ def load_run(
     device count, one ring per data-parallel device; on another count it is re-split
     (`sharding.reshard_replay`), and the continuation draws other random numbers than the original
     device count would have."""
-    console = console or _stderr_console()
+    console = console or terminal.stderr_console()
     config = load_config(run_dir)
     if total_steps is not None:
         config = dataclasses.replace(config, total_steps=total_steps)
@@ -236,7 +193,7 @@ def resume(
 ) -> RunResult:
     """Continues the run in `run_dir` from its last complete checkpoint (optionally for longer, or
     on another number of devices)."""
-    console = console or _stderr_console()
+    console = console or terminal.stderr_console()
     loaded = load_run(run_dir, total_steps, console, devices)
     config, record = loaded.config, loaded.record
     # A fused run stopped before its last evaluations were over still has rows to log.
@@ -411,19 +368,22 @@ class _Training:
         return float("nan")
 
     def train(
-        self, stop_request: _StopRequest, should_stop: Callable[[int], bool] | None, last_return: float
+        self,
+        stop_request: stop_signals.StopRequest,
+        should_stop: Callable[[int], bool] | None,
+        last_return: float,
     ) -> None:
         """Runs chunks until the run is over or a stop is asked for; a fused run that ends (or a
         `should_stop`) then steps its evaluations under way to their end."""
         schedule, trainer, fused = self.schedule, self.trainer, self.fused
-        with _progress(self.console) as progress:
+        with terminal.progress_bar(self.console) as progress:
             self.progress = progress
             task = progress.add_task(
                 self.config.env,
                 total=self.env_steps_after(schedule.num_chunks),
                 completed=self.env_steps_after(self.chunk),
                 rate=0.0,
-                last=_return_text(last_return),
+                last=terminal.return_text(last_return),
             )
             while self.chunk < schedule.num_chunks and not stop_request.signal_name:
                 if should_stop is not None and should_stop(self.chunk):
@@ -437,7 +397,7 @@ class _Training:
                     task,
                     completed=self.env_steps_after(self.chunk),
                     rate=rate,
-                    last=_return_text(last_return),
+                    last=terminal.return_text(last_return),
                 )
             # A stop signal leaves the evaluations under way to the resumed run.
             ending = self.chunk == schedule.num_chunks or stop_request.signal_name == "request"
@@ -448,9 +408,9 @@ class _Training:
                 )
                 self.carry, _ = trainer.train_chunk(self.carry, control)
                 last_return = self.log_finished(last_return)
-                progress.update(task, last=_return_text(last_return))
+                progress.update(task, last=terminal.return_text(last_return))
 
-    def _run_chunk(self, stop_request: _StopRequest) -> tuple[Carry, dict]:
+    def _run_chunk(self, stop_request: stop_signals.StopRequest) -> tuple[Carry, dict]:
         """The next chunk's carry and metrics; `_ChunkNotRun` where a stop signal failed its
         compile, leaving the run as it was before the chunk."""
         fused, chunk = self.fused, self.chunk
@@ -466,7 +426,7 @@ class _Training:
             # then there is nothing to checkpoint, and the error stands.
             leaves = jax.tree.leaves(self.carry)
             carry_intact = not any(isinstance(x, jax.Array) and x.is_deleted() for x in leaves)
-            if not (carry_intact and _stopped_compile(stop_request)):
+            if not (carry_intact and stop_signals.stopped_compile(stop_request)):
                 raise
             # The compile failed, so nothing ran: self.carry is the previous chunk's, and the
             # evaluation that the control began is not under way either.
@@ -487,7 +447,7 @@ class _Training:
             self.chunk_compile.wait()
             self.chunk_compile = None
 
-    def _train_chunk(self, stop_request: _StopRequest, last_return: float) -> tuple[float, float]:
+    def _train_chunk(self, stop_request: stop_signals.StopRequest, last_return: float) -> tuple[float, float]:
         """One chunk, its row (or its fused evaluation's start) and its checkpoint when one is due;
         the return to show and the chunk's env steps/s."""
         schedule, fused, chunk = self.schedule, self.fused, self.chunk
@@ -534,7 +494,7 @@ def _train(
     console.print(_describe(job, run_dir))
     run = _Training(job, run_dir, restored, console)
     try:
-        with _stop_on_signals() as stop_request, contextlib.ExitStack() as cleanup:
+        with stop_signals.stop_on_signals() as stop_request, contextlib.ExitStack() as cleanup:
             if run.store is not None:
                 cleanup.callback(run.store.close)
             cleanup.callback(run.logger.close)
@@ -544,7 +504,7 @@ def _train(
             try:
                 last_return = run.begin()
             except jax.errors.JaxRuntimeError:
-                if not _stopped_compile(stop_request):
+                if not stop_signals.stopped_compile(stop_request):
                     raise
                 kept = (
                     f"nothing to resume: remove {run_dir} and start the run again"
@@ -625,23 +585,3 @@ def _plot(config: TrainConfig, log_dir: str) -> None:
         field, values = config.variants
         curves = [(f"{field} {v}", progress_csv, (field, v)) for v in values]
     plot_curves(curves, os.path.join(log_dir, "curve.png"), title=config.env)
-
-
-def _return_text(value: float) -> str:
-    """The progress bar's last evaluation return; a dash until the first evaluation is over (a fused
-    run's first rows come some chunks after its start)."""
-    return "-" if np.isnan(value) else f"{value:.1f}"
-
-
-def _progress(console: Console) -> Progress:
-    return Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed:,.0f}/{task.total:,.0f} steps"),
-        TextColumn("{task.fields[rate]:,.0f} steps/s"),
-        TextColumn("return {task.fields[last]}"),
-        TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-        console=console,
-    )

@@ -16,7 +16,7 @@ import run_helpers as runs
 from rich.console import Console
 
 import envs
-from sac_jax import checkpoint, run
+from sac_jax import checkpoint, run, terminal
 from sac_jax.config import SACConfig, TrainConfig
 from sac_jax.loop import ChunkControl, make_trainer, seed_keys
 
@@ -176,5 +176,5 @@ def test_a_stop_while_the_last_evaluations_finish_resumes_to_log_them(reference,
 
 def test_the_progress_bar_shows_a_dash_until_the_first_evaluation_is_over():
     # A fused run's first row comes chunks after its start; until then the bar showed "return nan".
-    assert run._return_text(float("nan")) == "-"
-    assert run._return_text(-12.345) == "-12.3"
+    assert terminal.return_text(float("nan")) == "-"
+    assert terminal.return_text(-12.345) == "-12.3"
