@@ -84,8 +84,12 @@ def run_brax_sac(
       wall_s: wall time of the whole `train` call.
       first_eval_s: time from the start of `train` until the first callback (compile + first eval).
       train_s: time between the first and the last callback (None if only one callback fired).
-      env_steps_per_s: env steps between the first and last callback / train_s (or None).
+      env_steps_per_s: env steps between the second and last callback / train_s (or None); this
+        interval holds Brax's evaluations too, so it understates Brax's training rate.
       updates_per_s: env_steps_per_s / num_envs * grad_updates_per_step (or None).
+      training_sps_epochs: Brax's own `training/sps` of every epoch (its env steps over its
+        training time, evaluation excluded); the first epoch's includes the compile.
+      training_sps: the mean of those after the first epoch: the rate Brax reports for itself.
       final_eval_return: the last `eval/episode_reward`.
     """
     # Imported here so that importing this module stays cheap.
@@ -138,6 +142,11 @@ def run_brax_sac(
         env_steps_per_s = (last_steps - steady_steps) / train_s
         updates_per_s = env_steps_per_s / num_envs * grad_updates_per_step
 
+    # Brax times each epoch itself (`training/sps`, evaluation excluded): the figure it reports.
+    epochs_sps = [float(m["training/sps"]) for _, _, m in records if "training/sps" in m]
+    steady_sps = epochs_sps[1:] or epochs_sps
+    training_sps = sum(steady_sps) / len(steady_sps) if steady_sps else None
+
     final_return = last_metrics.get("eval/episode_reward")
     return {
         "env": env_name,
@@ -150,6 +159,8 @@ def run_brax_sac(
         "train_s": train_s,
         "env_steps_per_s": env_steps_per_s,
         "updates_per_s": updates_per_s,
+        "training_sps_epochs": epochs_sps,
+        "training_sps": training_sps,
         "final_eval_return": None if final_return is None else float(final_return),
     }
 

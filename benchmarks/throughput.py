@@ -6,8 +6,10 @@
 Measures, in one process on one device:
   * ours: env steps/s and updates/s of the compiled loop (chunks after the first, so compile time is
     excluded; the compile and warm-up time is reported on its own);
-  * brax: the same figures for `brax.training.agents.sac` at the same setting (between its first and
-    last evaluation callbacks);
+  * brax: `brax.training.agents.sac` at the same setting, as Brax measures itself: its own
+    `training/sps` (each epoch's env steps over that epoch's training time, evaluation excluded),
+    averaged over the epochs after the first (which compiles); beside it, labelled, the rate between
+    its second and last progress callbacks, which includes its evaluations;
   * update: updates/s of the pure update alone (batch 256, hidden 256x256, twin Q, tuned alpha),
     scanned 1,000 times per call.
 Prints a table last and writes JSON to benchmarks/results/.
@@ -68,7 +70,9 @@ def write_rows(out_dir: str, prefix: str, meta: dict, rows: list[dict], suffix: 
     return path
 
 
-def ours_config(env: str, setting: dict, num_seeds: int = 1) -> TrainConfig:
+def ours_config(
+    env: str, setting: dict, num_seeds: int = 1, matmul_precision: str | None = None
+) -> TrainConfig:
     return TrainConfig(
         env=env,
         num_seeds=num_seeds,
@@ -87,6 +91,7 @@ def ours_config(env: str, setting: dict, num_seeds: int = 1) -> TrainConfig:
             alpha_lr=setting["learning_rate"],
             reward_scale=setting["reward_scaling"],
             normalize_observations=True,
+            matmul_precision=matmul_precision,
         ),
     )
 
@@ -107,9 +112,14 @@ def time_chunks(trainer, num_seeds: int, chunks: int) -> tuple[float, float]:
 
 
 def bench_ours(
-    env_name: str, setting: dict, chunks: int, num_seeds: int = 1, check_finite: bool = True
+    env_name: str,
+    setting: dict,
+    chunks: int,
+    num_seeds: int = 1,
+    check_finite: bool = True,
+    matmul_precision: str | None = None,
 ) -> dict:
-    config = ours_config(env_name, setting, num_seeds)
+    config = ours_config(env_name, setting, num_seeds, matmul_precision)
     trainer = make_trainer(config, envs.make(env_name), check_finite=check_finite)
     warmup_s, elapsed = time_chunks(trainer, num_seeds, chunks)
     env_steps = chunks * trainer.schedule.chunk_steps * config.num_envs
@@ -118,6 +128,7 @@ def bench_ours(
         env=env_name,
         num_seeds=num_seeds,
         guard=check_finite,
+        matmul_precision=matmul_precision or "default",
         warmup_and_compile_s=round(warmup_s, 2),
         env_steps=env_steps,
         train_s=round(elapsed, 3),
@@ -168,6 +179,13 @@ def main() -> None:
     parser.add_argument("--chunk-steps", type=int, default=200, help="batched env steps per chunk")
     parser.add_argument("--brax-steps", type=int, default=400_000, help="env steps of the Brax run")
     parser.add_argument("--skip-brax", action="store_true")
+    parser.add_argument("--brax-evals", type=int, default=6, help="Brax's num_evals: epochs + 1")
+    parser.add_argument(
+        "--precisions",
+        nargs="*",
+        default=[],
+        help="also time our loop with the networks' matmuls at these precisions (e.g. tensorfloat32)",
+    )
     parser.add_argument("--seeds", type=int, nargs="*", default=[], help="also time these seed counts")
     parser.add_argument(
         "--guard-env",
@@ -191,6 +209,9 @@ def main() -> None:
         update_kwargs = dict(updates=20, repeats=2)
     rows = [bench_ours(args.env, setting, args.chunks)]
     print(json.dumps(rows[-1]), flush=True)
+    for precision in args.precisions:
+        rows.append(bench_ours(args.env, setting, args.chunks, matmul_precision=precision))
+        print(json.dumps(rows[-1]), flush=True)
     for num_seeds in args.seeds:
         rows.append(bench_ours(args.env, setting, args.chunks, num_seeds))
         print(json.dumps(rows[-1]), flush=True)
@@ -203,7 +224,9 @@ def main() -> None:
 
         brax_env = args.env.removeprefix("brax-")
         brax_args = {k: v for k, v in setting.items() if k != "chunk_steps"}
-        result = run_brax_sac(brax_env, num_timesteps=args.brax_steps, num_evals=4, **brax_args)
+        result = run_brax_sac(
+            brax_env, num_timesteps=args.brax_steps, num_evals=args.brax_evals, **brax_args
+        )
         rows.append(dict(impl="brax", **result))
         print(json.dumps(rows[-1]), flush=True)
     rows.append(bench_update(**update_kwargs))
@@ -221,21 +244,33 @@ def main() -> None:
 
     print(f"\nthroughput on {meta['device']} (commit {meta['commit']}, jax {meta['jax']}); written to {path}")
     print(
-        f"{'impl':8} {'env':10} {'guard':>5} {'seeds':>5} {'env steps/s':>12} {'updates/s':>11} "
-        f"{'warm-up+compile s':>18}"
+        f"{'impl':8} {'env':10} {'guard':>5} {'matmuls':>14} {'seeds':>5} {'env steps/s':>12} "
+        f"{'updates/s':>11} {'warm-up+compile s':>18}"
     )
     for row in rows:
         warmup = row.get("warmup_and_compile_s", row.get("first_eval_s")) or 0
         guard = {True: "on", False: "off"}.get(row.get("guard"), "")
+        # Brax's row shows its own training/sps, the figure it reports for itself.
+        rate = row.get("training_sps") if row["impl"] == "brax" else row.get("env_steps_per_s")
+        updates = row.get("updates_per_s") or 0
+        if row["impl"] == "brax" and rate:
+            updates = rate / row["num_envs"] * row["grad_updates_per_step"]
         print(
-            f"{row['impl']:8} {row.get('env', ''):10} {guard:>5} {row.get('num_seeds', 1):>5} "
-            f"{row.get('env_steps_per_s') or 0:>12,.0f} "
-            f"{row.get('updates_per_s') or 0:>11,.0f} {warmup:>18.1f}"
+            f"{row['impl']:8} {row.get('env', ''):10} {guard:>5} {row.get('matmul_precision', ''):>14} "
+            f"{row.get('num_seeds', 1):>5} {rate or 0:>12,.0f} {updates:>11,.0f} {warmup:>18.1f}"
         )
     brax = next((r for r in rows if r["impl"] == "brax"), None)
-    if brax and brax.get("env_steps_per_s"):
-        print(f"ours / brax env steps/s: {rows[0]['env_steps_per_s'] / brax['env_steps_per_s']:.2f}x")
-
+    if brax:
+        ours = rows[0]["env_steps_per_s"]
+        if brax.get("training_sps"):
+            epochs = ", ".join(f"{v:,.0f}" for v in brax["training_sps_epochs"])
+            print(f"brax training/sps per epoch (the first compiles): {epochs}")
+            print(f"ours / brax training/sps: {ours / brax['training_sps']:.2f}x")
+        if brax.get("env_steps_per_s"):
+            print(
+                f"ours / brax between callbacks (its evaluations included): "
+                f"{ours / brax['env_steps_per_s']:.2f}x"
+            )
 
 if __name__ == "__main__":
     main()
