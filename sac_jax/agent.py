@@ -66,12 +66,17 @@ def make_agent(
     axis_name: str | None = None,
     noise_shards: int = 1,
     optimizer_per_agent: bool = False,
+    per_agent: bool = False,
 ) -> Agent:
     """The agent's pure functions for `config`.
 
     `optimizer_per_agent`: every optimiser is Adam or AMSGrad by a flag in its state
     (sac_jax.optimizers; set with `optimizers.use_amsgrad`, default Adam), so that vmapped agents
     of both share one program; config.optimizer is then unused.
+
+    `per_agent`: the networks hold per-agent constants in their params (a SELU flag and an input
+    mask, networks.MLP), so that vmapped agents of both activations and of observations with or
+    without the time column share one program (sac_jax/study.py sets them).
 
     `axis_name`: the update runs data-parallel over that mapped axis (shard_map or pmap), each
     device holding an equal share of the batch. Every gradient is averaged over the axis
@@ -84,13 +89,16 @@ def make_agent(
     """
     if config.shared_actor_forward and config.algorithm != "twin_q":
         raise ValueError("shared_actor_forward applies to the twin_q algorithm only")
-    actor = Actor(action_size, config.hidden_sizes, config.activation, config.init, config.log_std_mode)
+    actor = Actor(
+        action_size, config.hidden_sizes, config.activation, config.init, config.log_std_mode, per_agent
+    )
     critic = Critic(
         config.n_critics,
         config.hidden_sizes,
         config.activation,
         config.init,
         config.critic_layer_norm,
+        per_agent,
     )
 
     def make_opt(learning_rate: float) -> optax.GradientTransformation:
@@ -128,7 +136,7 @@ def make_agent(
             return obs
         return normalizer.normalize(state.obs_stats, obs, config.obs_clip)
 
-    value = Value(config.hidden_sizes, config.activation, config.init, config.critic_layer_norm)
+    value = Value(config.hidden_sizes, config.activation, config.init, config.critic_layer_norm, per_agent)
 
     def init(key: jax.Array) -> SACState:
         key_actor, key_critic, key_value = jax.random.split(key, 3)

@@ -24,6 +24,11 @@ from sac_jax.replay import Transition
 AGENTS = "agents"  # the vmap axis of the agents (seeds, variants) one program trains
 
 
+def agent_init_key(key: jax.Array) -> jax.Array:
+    """The key an agent's SACState is initialised from, of the agent's key (as init_one splits it)."""
+    return jax.random.split(key, 3)[1]
+
+
 class AgentSteps:
     def __init__(
         self,
@@ -62,13 +67,17 @@ class AgentSteps:
             return x
         return jax.lax.dynamic_slice_in_dim(x, self.shard_index() * self.local_envs, self.local_envs)
 
-    def init_one(self, key: jax.Array, ring_length: jax.Array | None, amsgrad: jax.Array | None) -> Carry:
-        """`ring_length`, `amsgrad`: this agent's variant when variants share the program, or None."""
+    def init_one(
+        self, key: jax.Array, ring_length: jax.Array | None, amsgrad: jax.Array | None, sac_state=None
+    ) -> Carry:
+        """`ring_length`, `amsgrad`: this agent's variant when variants share the program, or None;
+        `sac_state`: its initial state when it is not `agent.init`'s (study.initial_states)."""
         key, key_agent, key_env = jax.random.split(key, 3)
         # Device d resets envs [d n/N, (d+1) n/N) of the single-device run, with the same keys.
         env_state = jax.vmap(self.train_env.reset)(self.own_rows(jax.random.split(key_env, self.n)))
         example = replay.transition_spec(self.obs_size, self.action_size)
-        sac_state = self.agent.init(key_agent)
+        if sac_state is None:
+            sac_state = self.agent.init(key_agent)
         if amsgrad is not None:
             sac_state = optimizers.use_amsgrad(sac_state, amsgrad)
         evals = self.idle_evaluations(key_env, sac_state)

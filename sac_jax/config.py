@@ -22,9 +22,11 @@ class SACConfig:
     """Widths of the hidden layers of the policy and of each critic."""
     activation: str = "relu"
     """Hidden-layer activation: relu, selu, elu, gelu, silu or tanh."""
-    init: str = "report"
-    """Weight initialisation: 'report' (uniform +-1/sqrt(fan_in), small uniform last layers) or
-    'flax' (LeCun normal, zero bias; the SNN paper's choice for selu)."""
+    init: str = "fanin"
+    """Weight initialisation: 'fanin' (uniform +-1/sqrt(fan_in), small uniform last layers; report
+    section 3.3), 'report' (the report's code exactly: hidden weights uniform +-1/sqrt(width),
+    hidden biases 0.1, last layers uniform +-3e-3 for Q and V and +-1e-3 for the policy) or 'flax'
+    (LeCun normal, zero bias; the SNN paper's choice for selu)."""
     critic_layer_norm: bool = False
     """Apply LayerNorm after every hidden layer of the critics."""
     n_critics: int = 2
@@ -59,7 +61,8 @@ class SACConfig:
     target_entropy: float | None = None
     """Entropy the tuned alpha aims for; default -|A| (minus the number of action dimensions)."""
     policy_l2: float = 0.0
-    """Weight of an L2 penalty on the policy's pre-tanh mean and log-std (the report's code: 1e-3)."""
+    """Weight of an L2 penalty on the policy's pre-tanh mean and log-std: weight * (mean(mu^2) +
+    mean(log_std^2)) (the report's code: 1e-3)."""
     reward_scale: float = 1.0
     """Factor applied to rewards inside the critic target."""
     normalize_observations: bool = False
@@ -109,6 +112,13 @@ class TrainConfig:
     """Optimizers of variants trained in one program (the report's optimizer study): 'adam' and/or
     'amsgrad', agent v * num_seeds + s using optimizers[v] for its three optimisers and seeded with
     seed + s (see sac_jax/optimizers.py); sac.optimizer is then unused. Not with buffer_sizes."""
+    variant_specs: tuple[str, ...] = ()
+    """Variants trained in one program, each a spec of overrides of this run's settings: 'base' (none),
+    or key=value items joined by commas among hidden (the width of every hidden layer, at most the
+    run's), buffer_size (at most the run's), optimizer, activation (the run's or selu), init and
+    time_feature (on/off); e.g. `base hidden=128 activation=selu,init=flax time_feature=on`. Agent
+    v * num_seeds + s is variant v seeded with seed + s and computes what that variant trained alone
+    computes, up to float rounding (see sac_jax/study.py). Not with buffer_sizes or optimizers."""
     replay_sampling: str = "uniform"
     """How updates sample the replay: 'uniform', 'ere' (emphasise recent experience, see
     sac_jax/sampling.py) or 'per' (proportional prioritised replay, see sac_jax/priority.py)."""
@@ -167,8 +177,10 @@ class TrainConfig:
 
     @property
     def variants(self) -> tuple[str, tuple] | None:
-        """(field, values) of the variants that share the program (`buffer_sizes` or `optimizers`),
-        None for a run of one variant."""
+        """(field, values) of the variants that share the program (`variant_specs`, `buffer_sizes` or
+        `optimizers`), None for a run of one variant."""
+        if self.variant_specs:
+            return "variant", self.variant_specs
         if self.buffer_sizes:
             return "buffer_size", self.buffer_sizes
         if self.optimizers:
@@ -213,10 +225,14 @@ _BEFORE_THE_FIELD = {"obs_clip": None}
 
 def from_dict(data: dict) -> TrainConfig:
     sac = {**_BEFORE_THE_FIELD, **data.get("sac", {})}
+    # Before the report's exact initialisation took the name 'report' (written along with
+    # variant_specs), that name meant the fan-in scheme now called 'fanin'.
+    if "variant_specs" not in data and sac.get("init") == "report":
+        sac["init"] = "fanin"
     if "hidden_sizes" in sac:
         sac["hidden_sizes"] = tuple(sac["hidden_sizes"])
     train = {**data, "sac": SACConfig(**sac)}
-    for name in ("buffer_sizes", "optimizers"):
+    for name in ("buffer_sizes", "optimizers", "variant_specs"):
         if name in train:
             train[name] = tuple(train[name])
     return TrainConfig(**train)

@@ -5,7 +5,8 @@ chunks only (for logging, evaluation and checkpoints). One chunk is a `lax.scan`
 environment steps, each followed by `updates_per_step` gradient updates, with no host sync inside.
 Every array of the carry has a leading axis of size `config.num_agents`: num_seeds agents, or
 num_seeds of each variant that shares the program (`config.buffer_sizes`: each agent's ring wraps
-at its own capacity, see replay.py; `config.optimizers`: Adam or AMSGrad, see optimizers.py).
+at its own capacity, see replay.py; `config.optimizers`: Adam or AMSGrad, see optimizers.py;
+`config.variant_specs`: widths, activations, observations, capacities and optimisers, study.py).
 
 One agent's steps are sac_jax/agent_steps.py (with the evaluations inside the chunks,
 fused_eval.py); how the programs and the carry lie on several devices, sharding.py.
@@ -24,8 +25,9 @@ from brax.envs.base import Env
 from jax.sharding import Mesh
 
 from envs import wrappers
+from sac_jax import study
 from sac_jax.agent import Agent, make_agent
-from sac_jax.agent_steps import AGENTS, AgentSteps
+from sac_jax.agent_steps import AGENTS, AgentSteps, agent_init_key
 from sac_jax.carry import Carry, ChunkControl, strongly_typed
 from sac_jax.config import TrainConfig
 from sac_jax.episodes import EvalResult
@@ -56,7 +58,7 @@ def make_schedule(config: TrainConfig) -> Schedule:
 
 def wrap_for_training(env: Env, config: TrainConfig) -> Env:
     env = wrappers.TimeLimit(wrappers.ActionRescale(env), config.episode_length)
-    if config.time_feature:
+    if study.program_time_feature(config):
         env = wrappers.TimeFeature(env, config.episode_length)
     return env
 
@@ -103,16 +105,16 @@ def make_trainer(
     axis = AXIS if shards > 1 else None
     episode_env = wrap_for_training(env, config)
     obs_size, action_size = episode_env.observation_size, env.action_size
-    agent = make_agent(
-        config.sac, obs_size, action_size, axis_name=axis, optimizer_per_agent=bool(config.optimizers)
-    )
+    agent = make_agent(config.sac, obs_size, action_size, axis_name=axis, **study.agent_options(config))
     schedule = make_schedule(config)
     slots = eval_slots(config, schedule)
     parts = (config, episode_env, agent, schedule, shards, axis, check_finite)
     steps = FusedEvalSteps(*parts, slots=slots) if config.fused_eval else AgentSteps(*parts)
     # Each agent's ring length, or its optimizer, when variants of several share the program.
     ring_lengths = amsgrad = None
-    if config.variants:
+    if config.variant_specs:
+        ring_lengths, amsgrad = study.ring_lengths(config), study.amsgrad_flags(config)
+    elif config.variants:
         field, values = config.agent_variants()
         if field == "buffer_size":
             ring_lengths = np.asarray(values, np.int32)
@@ -120,7 +122,11 @@ def make_trainer(
             amsgrad = np.asarray([v == "amsgrad" for v in values])
 
     def init(keys: jax.Array) -> Carry:
-        carry = jax.vmap(steps.init_one)(keys, ring_lengths, amsgrad)
+        sac_states = None
+        if config.variant_specs:  # each agent starts where its variant alone would
+            agent_init_keys = jax.vmap(agent_init_key)(keys)
+            sac_states = study.initial_states(config, agent, obs_size, action_size, agent_init_keys)
+        carry = jax.vmap(steps.init_one)(keys, ring_lengths, amsgrad, sac_states)
         return strongly_typed(carry, carry)  # an env's reset may leave weak types too
 
     prefill = jax.vmap(steps.prefill_one, axis_name=AGENTS)

@@ -114,9 +114,9 @@ def alpha_loss(log_alpha: jax.Array, log_prob: jax.Array, target_entropy: float)
 
 
 def policy_l2(loc: jax.Array, log_std: jax.Array, coefficient: float) -> jax.Array:
-    """coefficient * 0.5 * (mean(mu^2) + mean(log_std^2)): the original SAC code's penalty on the
-    pre-tanh mean and log-std, which the report's implementation keeps (coefficient 1e-3)."""
-    return coefficient * 0.5 * (jnp.mean(loc**2) + jnp.mean(log_std**2))
+    """coefficient * (mean(mu^2) + mean(log_std^2)): the penalty on the pre-tanh mean and log-std
+    of the report's code (coefficient 1e-3 on each term; no factor 1/2)."""
+    return coefficient * (jnp.mean(loc**2) + jnp.mean(log_std**2))
 
 
 def value_target(q_fresh: jax.Array, log_prob: jax.Array, alpha: jax.Array) -> jax.Array:

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 
 import envs
 from envs import wrappers
+from sac_jax import study
 from sac_jax.agent import SACState, make_agent
 from sac_jax.checkpoint import CheckpointError, CheckpointStore
 from sac_jax.config import TrainConfig
@@ -48,7 +49,7 @@ def load_policy(run_dir: str, seed_index: int = 0, checkpoint: int | None = None
         raise CheckpointError(f"--seed-index {seed_index} is out of range: the run trained {trained}")
     env = envs.make(config.env)
     obs_size = wrap_for_training(env, config).observation_size
-    agent = make_agent(config.sac, obs_size, env.action_size, optimizer_per_agent=bool(config.optimizers))
+    agent = make_agent(config.sac, obs_size, env.action_size, **study.agent_options(config))
     store = CheckpointStore(run_dir, create=False)
     try:
         steps = store.steps()

@@ -8,6 +8,7 @@ import os
 import jax
 
 import envs
+from sac_jax import study
 from sac_jax.agent import MATMUL_PRECISIONS, OPTIMIZERS
 from sac_jax.config import TrainConfig
 from sac_jax.networks import ACTIVATIONS, INITS
@@ -116,6 +117,7 @@ def validate(config: TrainConfig) -> None:
         raise ConfigError(f"--num-envs {config.num_envs} exceeds --buffer-size {config.buffer_size}")
     _check_buffer_sizes(config)
     _check_optimizers(config)
+    _check_variant_specs(config)
     if config.learning_starts > config.total_steps:
         raise ConfigError(
             f"--learning-starts {config.learning_starts} exceeds --total-steps {config.total_steps}; "
@@ -161,6 +163,65 @@ def _check_optimizers(config: TrainConfig) -> None:
         raise ConfigError("--optimizers and --buffer-sizes cannot be combined; pass one of them per run")
     if any(n not in ("adam", "amsgrad") for n in names) or len(set(names)) != len(names):
         raise ConfigError(f"--optimizers must be distinct names of adam and amsgrad, got {' '.join(names)}")
+
+
+def _check_variant_specs(config: TrainConfig) -> None:
+    """Variants as data of one program (config.variant_specs, sac_jax/study.py)."""
+    specs = config.variant_specs
+    if not specs:
+        return
+    flag = "--variant-specs"
+    if config.buffer_sizes or config.optimizers:
+        raise ConfigError(
+            f"{flag} cannot be combined with --buffer-sizes or --optimizers; use buffer_size= "
+            "and optimizer= in the specs instead"
+        )
+    if len(set(specs)) != len(specs):
+        raise ConfigError(f"{flag} names a variant twice ({' '.join(specs)}); give each once")
+    try:
+        variants = study.variant_configs(config)
+    except study.SpecError as e:
+        raise ConfigError(f"{flag}: {e}") from None
+    sac = config.sac
+    widths = set(sac.hidden_sizes)
+    for spec, variant in zip(specs, variants, strict=True):
+        if variant.sac.hidden_sizes != sac.hidden_sizes:
+            if len(widths) != 1:
+                raise ConfigError(f"{flag} {spec}: hidden= needs one width in every layer of --hidden-sizes")
+            if variant.sac.hidden_sizes[0] > sac.hidden_sizes[0]:
+                raise ConfigError(
+                    f"{flag} {spec}: wider than --hidden-sizes {sac.hidden_sizes[0]}, which every agent's "
+                    "arrays take; pass the widest variant's width as --hidden-sizes"
+                )
+            if sac.critic_layer_norm:
+                raise ConfigError(
+                    f"{flag} {spec}: narrower variants need --no-critic-layer-norm (LayerNorm would mix "
+                    "the absent units into the present ones)"
+                )
+        if variant.sac.activation not in (sac.activation, "selu"):
+            raise ConfigError(
+                f"{flag} {spec}: a program chooses between --activation {sac.activation} and selu per "
+                "agent; use one of those two"
+            )
+        if variant.sac.optimizer not in OPTIMIZERS:
+            raise ConfigError(f"{flag} {spec}: optimizer must be one of {', '.join(OPTIMIZERS)}")
+        if variant.sac.init not in INITS:
+            raise ConfigError(f"{flag} {spec}: init must be one of {', '.join(INITS)}")
+        if variant.buffer_size > config.buffer_size:
+            raise ConfigError(
+                f"{flag} {spec}: larger than --buffer-size {config.buffer_size}, which every agent's "
+                "arrays take; pass the largest variant's capacity as --buffer-size"
+            )
+        if variant.buffer_size < max(config.num_envs, sac.batch_size):
+            raise ConfigError(
+                f"{flag} {spec}: a capacity below --num-envs {config.num_envs} or --batch-size "
+                f"{sac.batch_size}; use at least both"
+            )
+    if device_count(config) > 1 and config.device_mode == "data":
+        raise ConfigError(
+            f"{flag} trains variants side by side, which --device-mode data cannot split; "
+            "use --device-mode seeds or --devices 1"
+        )
 
 
 def check_new_dir(path: str) -> None:

@@ -189,12 +189,12 @@ def test_deterministic_action_is_tanh_of_mean(agent, key):
     assert action.shape == (4, ACT) and np.all(np.abs(action) <= 1)
 
 
-@pytest.mark.parametrize("init", ["report", "flax"])
+@pytest.mark.parametrize("init", ["fanin", "flax"])
 def test_initialisation_schemes(init, key):
     agent = make_agent(SACConfig(hidden_sizes=(64, 64), init=init), OBS, ACT)
     params = agent.init(key).actor_params["params"]["MLP_0"]
     first, last = params["Dense_0"], params["Dense_2"]
-    if init == "report":
+    if init == "fanin":
         bound = 1 / np.sqrt(OBS)
         assert np.abs(first["kernel"]).max() <= bound and np.abs(first["bias"]).max() <= bound
         assert np.abs(first["kernel"]).max() > 0.8 * bound
@@ -202,6 +202,37 @@ def test_initialisation_schemes(init, key):
     else:
         np.testing.assert_array_equal(first["bias"], 0.0)
         assert np.abs(last["kernel"]).max() > 3e-3
+
+
+def _spans(x: jax.Array, bound: float) -> bool:
+    """Every entry within +-bound, and the largest near it (a uniform draw of many entries)."""
+    x = np.abs(np.asarray(x))
+    return x.max() <= bound and x.max() > 0.9 * bound
+
+
+@pytest.mark.parametrize("algorithm", ["twin_q", "value"])
+def test_report_initialisation_is_the_reports_code(algorithm, key):
+    """The report's fanin_init bounds a hidden layer by 1/sqrt(size[0]) of PyTorch's (out, in)
+    weight: 1/sqrt(out_features). With widths 64 then 16 and OBS = 5 inputs: 1/8 for the first
+    layer (not 1/sqrt(5)) and 1/4 for the second (not 1/8); hidden biases are 0.1; the Q and V
+    output layers are uniform in +-3e-3 and the policy's mean and log-std heads in +-1e-3."""
+    config = SACConfig(hidden_sizes=(64, 16), init="report", algorithm=algorithm)
+    state = make_agent(config, OBS, ACT).init(key)
+    actor = state.actor_params["params"]["MLP_0"]
+    critics = state.critic_params["q"] if algorithm == "value" else state.critic_params
+    nets = [actor, *jax.tree.leaves(critics["params"], is_leaf=lambda t: "Dense_0" in t)]
+    if algorithm == "value":
+        nets.append(state.critic_params["v"]["params"]["MLP_0"])
+    assert len(nets) == (3 if algorithm == "value" else 2)
+    for net in nets:
+        assert _spans(net["Dense_0"]["kernel"], 1 / 8) and _spans(net["Dense_1"]["kernel"], 1 / 4)
+        np.testing.assert_array_equal(net["Dense_0"]["bias"], np.float32(0.1))
+        np.testing.assert_array_equal(net["Dense_1"]["bias"], np.float32(0.1))
+    head = 1e-3
+    # Each head's weights and biases: a (16, 2 x ACT) draw spans its range; 2 x ACT biases lie in it.
+    assert _spans(actor["Dense_2"]["kernel"], head) and np.abs(actor["Dense_2"]["bias"]).max() <= head
+    for net in nets[1:]:
+        assert _spans(net["Dense_2"]["kernel"], 3e-3) and np.abs(net["Dense_2"]["bias"]).max() <= 3e-3
 
 
 @pytest.mark.parametrize("algorithm", ["twin_q", "value"])

@@ -21,12 +21,15 @@ def test_statistics_of_known_outputs():
 
 
 def test_report_init_starts_near_zero_and_flax_init_does_not():
-    # The report's small last layers keep the untrained mean near 0; LeCun-normal last layers
-    # scale it with the observations. On the pendulum's own observations that is an order apart.
+    # The small last layers (the fan-in scheme's and the report's code's) keep the untrained mean
+    # near 0; LeCun-normal last layers scale it with the observations. On the pendulum's own
+    # observations that is an order apart.
     table = rows("inverted_pendulum", steps=50, seeds=1)
-    assert len(table) == 4
+    assert len(table) == 2 * 3  # two activations, three initialisations
     by_variant = {(row["activation"], row["init"]): row for row in table}
     for activation in ("relu", "selu"):
-        report, flax = by_variant[(activation, "report")], by_variant[(activation, "flax")]
-        assert report["saturated"] == 0.0 and report["mean |loc|"] < 0.05
-        assert flax["mean |loc|"] > 10 * report["mean |loc|"]
+        flax = by_variant[(activation, "flax")]
+        for small in ("fanin", "report"):
+            report = by_variant[(activation, small)]
+            assert report["saturated"] == 0.0 and report["mean |loc|"] < 0.05
+            assert flax["mean |loc|"] > 10 * report["mean |loc|"]

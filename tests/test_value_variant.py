@@ -78,7 +78,8 @@ def test_losses_match_the_original_sac_definitions():
 def test_policy_l2_adds_the_penalty_on_mean_and_log_std():
     loc = jnp.array([[1.0, -2.0]])
     log_std = jnp.array([[0.5, -1.0]])
-    assert float(losses.policy_l2(loc, log_std, 1e-3)) == pytest.approx(1e-3 * 0.5 * (2.5 + 0.625))
+    # The report's code: 1e-3 * mean(mu^2) + 1e-3 * mean(log_std^2), mu^2 = (1, 4), log_std^2 = (0.25, 1).
+    assert float(losses.policy_l2(loc, log_std, 1e-3)) == pytest.approx(1e-3 * 2.5 + 1e-3 * 0.625)
     # LeCun-normal init: the report's init makes the policy's outputs too small to see a penalty.
     agent = make_agent(SACConfig(hidden_sizes=(16, 16), init="flax"), 3, 2)
     state = agent.init(jax.random.PRNGKey(0))
@@ -104,6 +105,7 @@ def test_value_variant_learns_a_one_step_constant_reward():
 def test_the_report_preset_sets_the_original_sac_and_it_solves_pendulum():
     report = named("report", "pendulum")
     assert report.sac.algorithm == "value" and report.sac.policy_l2 == 1e-3 and not report.sac.autotune_alpha
+    assert report.sac.init == "report"
     assert (report.sac.alpha, report.sac.tau, report.sac.batch_size, report.start_steps) == (
         0.2,
         0.005,
