@@ -1,7 +1,7 @@
 """Writes a run's progress: progress.csv (one row per evaluation and seed), system.csv (memory per
-chunk) and TensorBoard events. A run of several variants in one program (config.buffer_sizes or
-config.optimizers) writes one row per evaluation and agent, with a column naming its variant
-(`buffer_size` or `optimizer`).
+chunk) and TensorBoard events. A run of several variants in one program (config.buffer_sizes,
+config.optimizers or config.variant_specs) writes one row per evaluation and agent, with a column
+naming its variant (`buffer_size`, `optimizer` or `variant`).
 
 A resumed run keeps exactly the rows its checkpoint counted and drops any written after it; its
 TensorBoard writer starts with a purge step, so TensorBoard discards the old events from that step on.
@@ -33,7 +33,7 @@ FIELDS = (
 
 
 # The column a run of several variants in one program adds after "seed", one per kind of variant.
-VARIANT_FIELDS = ("buffer_size", "optimizer")
+VARIANT_FIELDS = ("buffer_size", "optimizer", "variant")
 
 SYSTEM_FIELDS = ("env_steps", "wall_time", "device_bytes_in_use", "device_peak_bytes", "host_rss_bytes")
 

@@ -142,6 +142,31 @@ SETTINGS: dict[str, dict] = {
             init="report",
         ),
     ),
+    # The report's implementation at its ratio of one update per env step, with 128 envs: 128
+    # updates of batch 256 after each batched step, evaluations inside the training steps. The
+    # schedule of the report's whole study as one program (benchmarks/report_study.py).
+    "report-parallel": dict(
+        num_envs=128,
+        updates_per_step=128,
+        total_steps=1_000_000,
+        start_steps=10_000,
+        learning_starts=1_000,
+        eval_every=50_000,
+        fused_eval=True,
+        buffer_size=1_000_000,
+        sac=dict(
+            algorithm="value",
+            autotune_alpha=False,
+            alpha=0.2,
+            tau=0.005,
+            actor_lr=3e-4,
+            critic_lr=3e-4,
+            batch_size=256,
+            policy_l2=1e-3,
+            hidden_sizes=(256, 256),
+            init="report",
+        ),
+    ),
 }
 
 
