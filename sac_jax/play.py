@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
 from envs import wrappers  # noqa: E402
-from sac_jax import render  # noqa: E402
+from sac_jax import render, study  # noqa: E402
 from sac_jax.episodes import run_episodes as batched_episodes  # noqa: E402
 from sac_jax.policy import Policy, load_policy  # noqa: E402
 from sac_jax.validation import ConfigError  # noqa: E402
@@ -47,7 +47,7 @@ def run_episodes(policy: Policy, episodes: int, key: jax.Array, video: bool, htm
     config = policy.config
     env = envs.make(config.env)
     episode_env = wrappers.TimeLimit(env, config.episode_length)
-    if config.time_feature:
+    if study.program_time_feature(config):  # the observation the agents were trained on
         episode_env = wrappers.TimeFeature(episode_env, config.episode_length)
     qpos_of = render.scene(env)[1] if video else (lambda state: jnp.zeros(()))
 
