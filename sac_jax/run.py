@@ -174,7 +174,7 @@ def load_run(
     if saved_shards != job.trainer.data_shards:
         buffer = reshard_replay(jax.device_get(carry.buffer), saved_shards, job.trainer.data_shards)
         carry = carry._replace(buffer=buffer)
-    carry = place(job.trainer, carry)
+    carry = place(carry, job.trainer.mesh, job.trainer.data_shards)
     # Compared as JSON sees them: tuples come back from a checkpoint record as lists.
     differences = config_differences(
         with_defaults(record.get("config", {})), json.loads(json.dumps(to_dict(config)))

@@ -11,8 +11,6 @@ block d; everything else (agent states, keys, counters, each shard's ring positi
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding
@@ -21,9 +19,6 @@ from jax.sharding import PartitionSpec as P
 from sac_jax.carry import Carry, ChunkControl
 from sac_jax.config import TrainConfig
 from sac_jax.replay import ReplayState
-
-if TYPE_CHECKING:
-    from sac_jax.loop import Trainer
 
 AXIS = "devices"  # the mesh axis of several devices
 
@@ -99,16 +94,17 @@ def compile_programs(config: TrainConfig, devices: list, init, prefill, train_ch
     )
 
 
-def place(trainer: Trainer, carry: Carry) -> Carry:
-    """`carry` (host or single-device arrays, e.g. read from a checkpoint) laid out on the
-    trainer's devices: data mode's env and replay rows split, seed mode's seeds split."""
-    if trainer.mesh is None:
+def place(carry: Carry, mesh: Mesh | None, data_shards: int) -> Carry:
+    """`carry` (host or single-device arrays, e.g. read from a checkpoint) laid out on a trainer's
+    devices (its `mesh` and `data_shards`): data mode's env and replay rows split, seed mode's
+    seeds split."""
+    if mesh is None:
         return carry
-    if trainer.data_shards == 1:
+    if data_shards == 1:
         specs = jax.tree.map(lambda _: P(AXIS), carry)
     else:
         specs = carry_specs(carry.priorities is not None, carry.evals is not None)
-    shardings = jax.tree.map(lambda spec: NamedSharding(trainer.mesh, spec), specs)
+    shardings = jax.tree.map(lambda spec: NamedSharding(mesh, spec), specs)
     return jax.device_put(carry, shardings)
 
 
