@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 
 @dataclasses.dataclass(frozen=True)
@@ -195,6 +196,30 @@ class TrainConfig:
             return None
         field, values = self.variants
         return field, [v for v in values for _ in range(self.num_seeds)]
+
+
+class Schedule(NamedTuple):
+    """How a run's env steps divide into the prefill and the training chunks."""
+
+    prefill_steps: int  # batched env steps of the warm-up, before any update
+    chunk_steps: int  # batched env steps per training chunk
+    num_chunks: int
+
+    def env_steps_after(self, chunk: int, num_envs: int) -> int:
+        return (self.prefill_steps + chunk * self.chunk_steps) * num_envs
+
+    def end(self, num_envs: int) -> int:
+        """Env steps per agent once every chunk has run: total_steps rounded up to whole chunks."""
+        return self.env_steps_after(self.num_chunks, num_envs)
+
+
+def make_schedule(config: TrainConfig) -> Schedule:
+    """A fused run (config.fused_eval) has no prefill: its first chunk collects the warm-up, so
+    that one program does all the stepping, and its rows fall at multiples of eval_every."""
+    prefill = 0 if config.fused_eval else math.ceil(config.learning_starts / config.num_envs)
+    chunk = max(1, config.eval_every // config.num_envs)
+    remaining = max(0, config.total_steps - prefill * config.num_envs)
+    return Schedule(prefill, chunk, math.ceil(remaining / (chunk * config.num_envs)))
 
 
 def checkpoint_chunks(checkpoint_every: int, chunk_env_steps: int) -> int:

@@ -27,31 +27,11 @@ from envs import wrappers
 from sac_jax.agent import Agent, make_agent
 from sac_jax.agent_steps import AGENTS, AgentSteps
 from sac_jax.carry import Carry, ChunkControl, strongly_typed
-from sac_jax.config import TrainConfig
+from sac_jax.config import Schedule, TrainConfig, make_schedule
 from sac_jax.episodes import EvalResult
 from sac_jax.fused_eval import FusedEvalSteps
 from sac_jax.sharding import AXIS, compile_programs
 from sac_jax.validation import device_count
-
-
-class Schedule(NamedTuple):
-    """How a run's env steps divide into the prefill and the training chunks."""
-
-    prefill_steps: int  # batched env steps of the warm-up, before any update
-    chunk_steps: int  # batched env steps per training chunk
-    num_chunks: int
-
-    def env_steps_after(self, chunk: int, num_envs: int) -> int:
-        return (self.prefill_steps + chunk * self.chunk_steps) * num_envs
-
-
-def make_schedule(config: TrainConfig) -> Schedule:
-    """A fused run (config.fused_eval) has no prefill: its first chunk collects the warm-up, so
-    that one program does all the stepping, and its rows fall at multiples of eval_every."""
-    prefill = 0 if config.fused_eval else math.ceil(config.learning_starts / config.num_envs)
-    chunk = max(1, config.eval_every // config.num_envs)
-    remaining = max(0, config.total_steps - prefill * config.num_envs)
-    return Schedule(prefill, chunk, math.ceil(remaining / (chunk * config.num_envs)))
 
 
 def wrap_for_training(env: Env, config: TrainConfig) -> Env:

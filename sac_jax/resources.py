@@ -43,19 +43,24 @@ def check_fits(config: TrainConfig, carry_shapes, transition_bytes: int) -> int:
 
     The estimate is the loop carry (replay buffers, environment states, agent states of all agents),
     plus the sampled batches of one env step and one more copy of the environment states for the
-    step's temporaries; network activations are small beside these for the sizes SAC uses.
+    step's temporaries, or the evaluation's environments where they are more (an evaluation of its
+    own, not fused, steps eval_episodes environments per agent between chunks); network
+    activations are small beside these for the sizes SAC uses.
     """
     carry = tree_bytes(carry_shapes)
     env_states = tree_bytes(carry_shapes.env_state)
+    eval_states = 0 if config.fused_eval else env_states // config.num_envs * config.eval_episodes
     batches = config.num_agents * config.updates_per_step * config.sac.batch_size * transition_bytes
-    needed = carry + env_states + batches
+    needed = carry + max(env_states, eval_states) + batches
     free, where = free_device_bytes()
     if free is None or needed <= USABLE_FRACTION * free:
         return needed
     buffer = config.num_agents * config.buffer_size * transition_bytes
     other = needed - buffer
     fitting_buffer = int((USABLE_FRACTION * free - other) / (config.num_agents * transition_bytes))
-    if config.variants:  # variants in one program: every agent's arrays take the largest capacity
+    if eval_states > max(buffer, env_states):
+        fix = "use fewer --eval-episodes"
+    elif config.variants:  # variants in one program: every agent's arrays take the largest capacity
         fix = "train fewer variants in one program, or use fewer --num-seeds"
     elif fitting_buffer >= config.sac.batch_size:
         fix = f"lower --buffer-size to at most {fitting_buffer:,}, or use fewer --num-seeds"

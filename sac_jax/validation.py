@@ -9,8 +9,11 @@ import jax
 
 import envs
 from sac_jax.agent import MATMUL_PRECISIONS, OPTIMIZERS
-from sac_jax.config import TrainConfig
+from sac_jax.config import TrainConfig, make_schedule
 from sac_jax.networks import ACTIVATIONS, INITS
+
+# Step counters, sizes and indices on the device are int32; so is every count they are compared with.
+INT32_MAX = 2**31 - 1
 
 
 class ConfigError(ValueError):
@@ -20,6 +23,12 @@ class ConfigError(ValueError):
 def _positive_int(name: str, value: int) -> None:
     if not isinstance(value, int) or value <= 0:
         raise ConfigError(f"--{name} must be a positive integer, got {value!r}")
+    _at_most_int32(name, value)
+
+
+def _at_most_int32(name: str, value: int) -> None:
+    if value > INT32_MAX:
+        raise ConfigError(f"--{name} {value} is out of range; use at most {INT32_MAX:,} (2**31 - 1)")
 
 
 def _finite_positive(name: str, value: float) -> None:
@@ -53,6 +62,7 @@ def validate(config: TrainConfig) -> None:
         value = getattr(config, name)
         if not isinstance(value, int) or value < 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be an integer >= 0, got {value!r}")
+        _at_most_int32(name.replace("_", "-"), value)
     if config.replay_sampling not in ("uniform", "ere", "per"):
         raise ConfigError(f"--replay-sampling {config.replay_sampling!r} is unknown; use uniform, ere or per")
     if not (math.isfinite(config.ere_eta) and 0 < config.ere_eta <= 1):
@@ -67,6 +77,8 @@ def validate(config: TrainConfig) -> None:
     _positive_int("n-critics", sac.n_critics)
     if not sac.hidden_sizes or any(not isinstance(w, int) or w <= 0 for w in sac.hidden_sizes):
         raise ConfigError(f"--hidden-sizes must be one or more positive widths, got {sac.hidden_sizes!r}")
+    for width in sac.hidden_sizes:
+        _at_most_int32("hidden-sizes", width)
     if sac.activation not in ACTIVATIONS:
         raise ConfigError(f"--activation {sac.activation!r} is unknown; use one of {', '.join(ACTIVATIONS)}")
     if sac.init not in INITS:
@@ -108,12 +120,12 @@ def validate(config: TrainConfig) -> None:
             f"--batch-size {sac.batch_size} exceeds --buffer-size {config.buffer_size}; "
             "lower the batch or enlarge the buffer"
         )
-    if config.buffer_size + config.num_envs > 2**31 - 1:
+    if config.num_envs > config.buffer_size:
+        raise ConfigError(f"--num-envs {config.num_envs} exceeds --buffer-size {config.buffer_size}")
+    if config.buffer_size + config.num_envs > INT32_MAX:
         raise ConfigError(
             f"--buffer-size {config.buffer_size} is too large: replay indices are int32; use less than 2**31"
         )
-    if config.num_envs > config.buffer_size:
-        raise ConfigError(f"--num-envs {config.num_envs} exceeds --buffer-size {config.buffer_size}")
     _check_buffer_sizes(config)
     _check_optimizers(config)
     if config.learning_starts > config.total_steps:
@@ -121,9 +133,31 @@ def validate(config: TrainConfig) -> None:
             f"--learning-starts {config.learning_starts} exceeds --total-steps {config.total_steps}; "
             "lower the warm-up or train longer"
         )
+    _check_schedule(config)
     check_devices(config)
     if config.output_dir is not None:
         check_new_dir(config.output_dir)
+
+
+def _check_schedule(config: TrainConfig) -> None:
+    """The run's last env step and update, after rounding up to whole chunks, fit the int32
+    counters of every agent."""
+    schedule = make_schedule(config)
+    chunk = schedule.chunk_steps * config.num_envs
+    end = schedule.end(config.num_envs)
+    if end > INT32_MAX:
+        warm_up = schedule.prefill_steps * config.num_envs
+        limit = warm_up + (INT32_MAX - warm_up) // chunk * chunk
+        raise ConfigError(
+            f"--total-steps {config.total_steps:,} runs to {end:,} env steps in whole chunks of "
+            f"--eval-every; the step counters are int32: use --total-steps at most {limit:,}"
+        )
+    updates = schedule.num_chunks * schedule.chunk_steps * config.updates_per_step
+    if updates > INT32_MAX:
+        raise ConfigError(
+            f"--updates-per-step {config.updates_per_step} makes {updates:,} updates per agent in "
+            f"{end:,} env steps; the update counter is int32: lower --updates-per-step or --total-steps"
+        )
 
 
 def _check_buffer_sizes(config: TrainConfig) -> None:
@@ -166,6 +200,10 @@ def _check_optimizers(config: TrainConfig) -> None:
 def check_new_dir(path: str) -> None:
     """A run directory must not exist yet and must be creatable: its nearest existing ancestor is a
     writable directory."""
+    if not path.strip():
+        raise ConfigError(
+            "--output-dir is empty; pass a directory path, or leave the flag out for runs/<env>-<time>"
+        )
     if os.path.lexists(path):
         raise ConfigError(
             f"--output-dir {path} already exists; choose a new directory (nothing was overwritten)"

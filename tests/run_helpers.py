@@ -32,6 +32,18 @@ def cli_flags(output_dir: str, **overrides) -> list[str]:
     return flags
 
 
+def snapshot(path) -> dict:
+    """Every name under `path` with its size and modification time: what a refused command must
+    leave as it was."""
+    out = {}
+    for root, dirs, files in os.walk(path):
+        for name in dirs + files:
+            full = os.path.join(root, name)
+            stat = os.lstat(full)
+            out[os.path.relpath(full, path)] = (stat.st_size, stat.st_mtime_ns)
+    return out
+
+
 def progress_rows(run_dir) -> list[dict]:
     """progress.csv without its timing columns: what must match bit for bit across a resume."""
     with open(os.path.join(run_dir, "progress.csv"), newline="") as f:

@@ -6,7 +6,6 @@ as real processes."""
 from __future__ import annotations
 
 import json
-import os
 
 import pytest
 import run_helpers as runs
@@ -14,16 +13,6 @@ from rich.console import Console
 
 import train
 from sac_jax import run
-
-
-def snapshot(path) -> dict:
-    out = {}
-    for root, dirs, files in os.walk(path):
-        for name in dirs + files:
-            full = os.path.join(root, name)
-            stat = os.stat(full)
-            out[os.path.relpath(full, path)] = (stat.st_size, stat.st_mtime_ns)
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -201,6 +190,52 @@ CASES = [
         ["--resume", "{dir}", "--batch-size", "64"],
         ["--batch-size cannot be combined with --resume", "only --total-steps"],
     ),
+    # Values beyond what the device's int32 counters and sizes hold, each named by its own flag.
+    (
+        "steps beyond any counter",
+        "new",
+        [*PENDULUM, "--total-steps", str(10**30)],
+        ["--total-steps", "2**31"],
+    ),
+    ("a huge evaluation interval", "new", [*PENDULUM, "--eval-every", str(10**12)], ["--eval-every"]),
+    ("a huge episode length", "new", [*PENDULUM, "--episode-length", str(10**12)], ["--episode-length"]),
+    ("a huge number of envs", "new", [*PENDULUM, "--num-envs", str(10**12)], ["--num-envs"]),
+    (
+        "steps rounded up past the counters",
+        "new",
+        [*PENDULUM, "--total-steps", "2147483000", "--eval-every", "1000000"],
+        ["--total-steps 2,147,483,000 runs to", "use --total-steps at most 2,147,001,000"],
+    ),
+    (
+        "updates past the counter",
+        "new",
+        [*PENDULUM, "--total-steps", "2000000000", "--updates-per-step", "100"],
+        ["--updates-per-step 100 makes", "int32"],
+    ),
+    (
+        "evaluations larger than memory",
+        "new",
+        [*PENDULUM, "--num-seeds", "64", "--eval-episodes", str(2**31 - 1)],
+        ["GiB", "use fewer --eval-episodes"],
+    ),
+    (
+        "resume for steps beyond any counter",
+        "finished",
+        ["--resume", "{dir}", "--total-steps", str(2**31)],
+        ["--total-steps"],
+    ),
+    ("empty output dir", "new", ["--env", "pendulum", "--output-dir", ""], ["--output-dir is empty"]),
+]
+
+# Every integer flag, one past what an int32 holds.
+INTEGER_FLAGS = (
+    "num-seeds", "total-steps", "num-envs", "updates-per-step", "start-steps", "learning-starts",
+    "buffer-size", "ere-min-window", "episode-length", "eval-every", "eval-episodes", "checkpoint-every",
+    "keep-checkpoints", "devices", "batch-size", "n-critics", "hidden-sizes", "seed",
+)  # fmt: skip
+CASES += [
+    (f"--{flag} beyond int32", "new", [*PENDULUM, f"--{flag}", str(2**31)], [f"--{flag}", str(2**31)])
+    for flag in INTEGER_FLAGS
 ]
 
 
@@ -211,7 +246,7 @@ def test_bad_input_is_one_line_exit_2_and_changes_nothing(
     target = _prepare(kind, tmp_path, finished_run)
     argv = [arg.replace("{dir}", target) for arg in argv]
     monkeypatch.chdir(tmp_path)  # the default run directory would appear here
-    before, reference_before = snapshot(tmp_path), snapshot(finished_run)
+    before, reference_before = runs.snapshot(tmp_path), runs.snapshot(finished_run)
     with pytest.raises(SystemExit) as exit_info:
         train.main(argv)
     captured = capsys.readouterr()
@@ -221,8 +256,8 @@ def test_bad_input_is_one_line_exit_2_and_changes_nothing(
     assert "Traceback" not in captured.err + captured.out
     for fragment in fragments:
         assert fragment in lines[0], lines[0]
-    assert snapshot(tmp_path) == before
-    assert snapshot(finished_run) == reference_before
+    assert runs.snapshot(tmp_path) == before
+    assert runs.snapshot(finished_run) == reference_before
 
 
 def test_at_least_twenty_distinct_mistakes_are_covered():
