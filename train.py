@@ -13,15 +13,15 @@ training diverges (non-finite values); 130 when a second Ctrl-C stops it at once
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import io
 import sys
 
 
 def _fail(message: str, status: int = 2) -> None:
-    print(f"error: {message}", file=sys.stderr)
-    sys.exit(status)
+    from sac_jax.cli import fail
+
+    fail(message, status)
 
 
 def _one_line(tyro_output: str) -> str:
@@ -69,14 +69,16 @@ def _without(flag: str, argv: list[str]) -> list[str]:
 
 
 def _parse_resume(argv: list[str]) -> tuple[str, int | None, int | None]:
-    parser = argparse.ArgumentParser(add_help=False)
+    from sac_jax.cli import Parser, UsageError
+
+    parser = Parser(prog="python train.py", add_help=False)
     parser.add_argument("--resume")
     parser.add_argument("--total-steps", type=int)
     parser.add_argument("--devices", type=int)
     try:
         known, rest = parser.parse_known_args(argv)
-    except SystemExit:
-        _fail("--resume takes a run directory and optionally --total-steps N and --devices N (integers)")
+    except UsageError as e:
+        _fail(str(e))
     if rest:
         flag = next((a for a in rest if a.startswith("-")), rest[0])
         _fail(
@@ -110,14 +112,16 @@ def main(argv: list[str] | None = None) -> None:
 
     limit_malloc_arenas()  # before JAX starts its threads (sac_jax/host_memory.py says why)
     argv = list(sys.argv[1:] if argv is None else argv)
-    pre = argparse.ArgumentParser(add_help=False)
+    from sac_jax.cli import Parser, UsageError
+
+    pre = Parser(prog="python train.py", add_help=False)
     pre.add_argument("--env", default="ant")
     pre.add_argument("--resume")
     pre.add_argument("--preset")
     try:
         known, _ = pre.parse_known_args(argv)
-    except SystemExit:
-        _fail("--env and --resume each need a value")
+    except UsageError as e:
+        _fail(str(e))
 
     import envs
 

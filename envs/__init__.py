@@ -7,6 +7,7 @@ adds the time limit, action rescaling and automatic resets from `envs.wrappers`.
 from __future__ import annotations
 
 import contextlib
+import difflib
 import functools
 import io
 from collections.abc import Callable
@@ -120,12 +121,30 @@ def check_name(name: str) -> None:
             raise UnknownEnvError(
                 f"{name} needs MuJoCo Playground, which is not installed; run pip install -e '.[playground]'"
             )
-        if name.removeprefix("playground-") in suite:
+        task = name.removeprefix("playground-")
+        if task in suite:
             return
-        raise UnknownEnvError(f"unknown Playground task {name!r}; known: {', '.join(suite)}")
+        raise UnknownEnvError(
+            f"unknown Playground task {name!r}; {_closest(task, suite)}known: {', '.join(suite)}"
+        )
     raise UnknownEnvError(
-        f"unknown environment {name!r}; known: {', '.join(names())}, and playground-<DM Control task>"
+        f"unknown environment {name!r}; {_closest(name, names())}known: {_known_names()}, "
+        "and playground-<DM Control task>"
     )
+
+
+def _closest(name: str, candidates: list[str]) -> str:
+    close = difflib.get_close_matches(name, candidates, n=1)
+    return f"did you mean {close[0]}? " if close else ""
+
+
+def _known_names() -> str:
+    """The registry's names, with the Brax twin (brax-NAME) of each NAME said once for all."""
+    twinned = [n for n in names() if f"brax-{n}" in _REGISTRY]
+    others = [n for n in names() if n not in twinned and n.removeprefix("brax-") not in twinned]
+    if not twinned:
+        return ", ".join(others)
+    return f"{', '.join(twinned)} (each also as brax-<name>, Brax's version), {', '.join(others)}"
 
 
 def make(name: str, **kwargs) -> Env:

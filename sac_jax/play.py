@@ -21,7 +21,6 @@ except (AttributeError, ImportError, OSError, RuntimeError) as error:  # e.g. EG
     )
     raise SystemExit(2) from None
 
-import argparse  # noqa: E402
 from typing import NamedTuple  # noqa: E402
 
 import jax  # noqa: E402
@@ -30,7 +29,8 @@ import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
 from envs import wrappers  # noqa: E402
-from sac_jax import render  # noqa: E402
+from sac_jax import render, resources  # noqa: E402
+from sac_jax.cli import Parser, check_int, check_output_file, fail  # noqa: E402
 from sac_jax.episodes import run_episodes as batched_episodes  # noqa: E402
 from sac_jax.policy import Policy, load_policy  # noqa: E402
 from sac_jax.validation import ConfigError  # noqa: E402
@@ -82,8 +82,12 @@ def _free_path(path: str) -> str:
     return candidate
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m sac_jax.play", description=__doc__)
+# Frames larger than this do not fit the MP4 encoder's levels, and a long episode of them not memory.
+MAX_FRAME_SIDE = 4096
+
+
+def _parser() -> Parser:
+    parser = Parser(prog="python -m sac_jax.play", description=__doc__)
     parser.add_argument("run_dir")
     parser.add_argument("--checkpoint", type=int, help="env steps of the checkpoint (default: latest)")
     parser.add_argument("--seed-index", type=int, default=0, help="which of the run's seeds")
@@ -94,20 +98,52 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--html", help="also write Brax's HTML viewer here (brax-* environments)")
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def _check_flags(args) -> None:
+    """What can be refused before the run directory is read."""
+    if args.episodes <= 0:
+        raise ConfigError(f"--episodes must be a positive integer, got {args.episodes}")
+    check_int("--episodes", args.episodes)
+    for name in ("width", "height"):
+        if getattr(args, name) <= 0:
+            raise ConfigError(f"--{name} must be a positive integer, got {getattr(args, name)}")
+        check_int(f"--{name}", getattr(args, name), high=MAX_FRAME_SIDE)
+    check_int("--key", args.key, low=0, high=2**32 - 1)
+    if args.html and os.path.exists(args.html):
+        raise ConfigError(f"--html {args.html} already exists; choose a new path")
+    if args.html:
+        check_output_file("--html", args.html)
+
+
+def _check_episodes_fit(env, episodes: int) -> None:
+    """The episodes run as one batch: their environment states must fit in free memory."""
+    state_bytes = resources.tree_bytes(jax.eval_shape(env.reset, jax.random.PRNGKey(0)))
+    needed = state_bytes * episodes * 2  # the step's temporaries: about one more copy
+    free, where = resources.free_device_bytes()
+    if free is not None and needed > resources.USABLE_FRACTION * free:
+        most = max(1, int(resources.USABLE_FRACTION * free / (2 * state_bytes)))
+        raise ConfigError(
+            f"--episodes {episodes:,} needs about {needed / 2**30:.1f} GiB of {where} for its environments, "
+            f"{free / 2**30:.1f} GiB is free; use at most {most:,}"
+        )
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = _parser().parse_or_fail(argv)
     try:
-        for name in ("episodes", "width", "height"):
-            if getattr(args, name) <= 0:
-                raise ConfigError(f"--{name} must be a positive integer, got {getattr(args, name)}")
+        _check_flags(args)
         policy = load_policy(args.run_dir, args.seed_index, args.checkpoint)
         env_name = policy.config.env
-        if args.html and os.path.exists(args.html):
-            raise ConfigError(f"--html {args.html} already exists; choose a new path")
         if args.html:
             render.check_html(envs.make(env_name))
         video = not args.no_video
+        path = args.video or os.path.join(args.run_dir, "videos", f"{policy.env_steps}-seed{policy.seed}.mp4")
         if video:
             render.scene(envs.make(env_name))  # fails early for an environment without a model
+            check_output_file("--video", path, make_dirs=True)
+        _check_episodes_fit(envs.make(env_name), args.episodes)
         result = run_episodes(policy, args.episodes, jax.random.PRNGKey(args.key), video, bool(args.html))
         print(
             f"{env_name}: policy of seed {policy.seed} at {policy.env_steps:,} env steps; "
@@ -116,9 +152,6 @@ def main(argv: list[str] | None = None) -> None:
             f"length mean {result.lengths.mean():.0f}"
         )
         if video:
-            path = args.video or os.path.join(
-                args.run_dir, "videos", f"{policy.env_steps}-seed{policy.seed}.mp4"
-            )
             path = _free_path(path)
             os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
             env = envs.make(env_name)
@@ -130,8 +163,7 @@ def main(argv: list[str] | None = None) -> None:
             render.write_html(args.html, envs.make(env_name), result.first_states)
             print(f"HTML viewer: {args.html}")
     except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        sys.exit(2)
+        fail(str(e))
 
 
 if __name__ == "__main__":

@@ -7,42 +7,54 @@ seeds, min-max band) and writes OUTPUT.png and OUTPUT.svg. Existing files are ke
 
 from __future__ import annotations
 
-import argparse
 import os
-import sys
 
-from sac_jax.plotting import plot_curves
+from sac_jax.cli import Parser, check_output_file, fail
+from sac_jax.plotting import CurveError, plot_curves, read_curve
 from sac_jax.validation import ConfigError
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m sac_jax.plot", description=__doc__)
+def _parser() -> Parser:
+    parser = Parser(prog="python -m sac_jax.plot", description=__doc__)
     parser.add_argument("run_dirs", nargs="+")
     parser.add_argument("--label", nargs="+", help="one legend label per run (default: directory names)")
     parser.add_argument("--output", default="curves", help="path without extension")
     parser.add_argument("--title", default="")
     parser.add_argument("--overwrite", action="store_true")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def _curve(run_dir: str) -> str:
+    """The progress.csv of a run that has at least one evaluation row."""
+    progress = os.path.join(run_dir, "progress.csv")
+    if not os.path.isfile(progress):
+        raise ConfigError(f"{run_dir} has no progress.csv; pass the directory of a run")
+    steps, _ = read_curve(progress)
+    if not steps.size:
+        raise ConfigError(f"{progress} has no evaluation rows yet; plot the run after its first evaluation")
+    return progress
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = _parser().parse_or_fail(argv)
     try:
         labels = args.label or [os.path.basename(os.path.normpath(d)) for d in args.run_dirs]
         if len(labels) != len(args.run_dirs):
             raise ConfigError(
                 f"--label got {len(labels)} names for {len(args.run_dirs)} runs; give one per run"
             )
-        runs = []
-        for label, run_dir in zip(labels, args.run_dirs, strict=True):
-            progress = os.path.join(run_dir, "progress.csv")
-            if not os.path.isfile(progress):
-                raise ConfigError(f"{run_dir} has no progress.csv; pass the directory of a run")
-            runs.append((label, progress))
         outputs = [f"{args.output}.png", f"{args.output}.svg"]
+        check_output_file("--output", outputs[0])
         existing = [p for p in outputs if os.path.exists(p)]
         if existing and not args.overwrite:
             raise ConfigError(f"{existing[0]} already exists; pass --overwrite or another --output")
+        runs = [(label, _curve(run_dir)) for label, run_dir in zip(labels, args.run_dirs, strict=True)]
         series = plot_curves(runs, outputs, title=args.title)
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        sys.exit(2)
+    except (ConfigError, CurveError) as e:
+        fail(str(e))
+    except OSError as e:
+        written = e.filename or "the figure"
+        fail(f"--output {args.output}: cannot write {written} ({e.strerror}); choose another path")
     for s in series:
         final, steps = s["mean"][-1], s["steps"][-1]
         print(f"{s['label']}: {s['seeds']} seed(s), final return {final:.1f} at {steps:,} steps")

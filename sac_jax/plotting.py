@@ -10,21 +10,63 @@ import numpy as np
 from sac_jax.logger import VARIANT_FIELDS
 
 
+class CurveError(ValueError):
+    """A progress.csv that cannot be read as one; the message is one line naming the file."""
+
+
+# The columns a curve is drawn from.
+_CURVE_FIELDS = ("env_steps", "seed", "eval_return_mean")
+
+
 def read_curve(progress_csv: str, variant: tuple[str, object] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Returns env steps (T,) and per-agent mean eval returns (agents, T) from a progress.csv, the
     agents in the order of its rows; `variant` (field, value) keeps only that variant's agents (a
-    run of several variants in one program, whose rows name theirs in a column of that field)."""
+    run of several variants in one program, whose rows name theirs in a column of that field).
+    An empty file has no rows; a damaged one raises CurveError."""
     field, value = variant if variant else (None, None)
     by_agent: dict[tuple[str, ...], dict[int, float]] = defaultdict(dict)
-    with open(progress_csv, newline="") as f:
-        for row in csv.DictReader(f):
-            agent = (row["seed"], *(row.get(name, "") for name in VARIANT_FIELDS))
-            if field is not None and row[field] != str(value):
-                continue
-            by_agent[agent][int(row["env_steps"])] = float(row["eval_return_mean"])
+    for row in _curve_rows(progress_csv, () if field is None else (field,)):
+        agent = (row["seed"], *(row.get(name, "") for name in VARIANT_FIELDS))
+        if field is not None and row[field] != str(value):
+            continue
+        by_agent[agent][row["env_steps"]] = row["eval_return_mean"]
     steps = sorted(set.intersection(*(set(v) for v in by_agent.values()))) if by_agent else []
     returns = np.array([[curve[s] for s in steps] for curve in by_agent.values()])
     return np.asarray(steps), returns.reshape(len(by_agent), len(steps))
+
+
+def _curve_rows(path: str, more_fields: tuple[str, ...]) -> list[dict]:
+    """progress.csv's rows with env_steps as int and eval_return_mean as float; CurveError for a
+    file that is unreadable, lacks a column or holds a row cut short or not a number."""
+    try:
+        with open(path, newline="") as f:
+            lines = list(csv.reader(f))
+    except OSError as e:
+        raise CurveError(f"{path} cannot be read ({e.strerror})") from None
+    except (UnicodeDecodeError, csv.Error):
+        raise CurveError(f"{path} is not a CSV file of a run; restore it from a backup") from None
+    if not lines:
+        return []
+    header, rows = lines[0], []
+    missing = [name for name in (*_CURVE_FIELDS, *more_fields) if name not in header]
+    if missing:
+        raise CurveError(f"{path} has no {missing[0]} column; it is not a sac-jax progress.csv")
+    for number, values in enumerate(lines[1:], start=2):
+        if len(values) != len(header):
+            raise CurveError(
+                f"{path} line {number} has {len(values)} of {len(header)} fields (cut short?); "
+                "delete that line or restore the file"
+            )
+        row = dict(zip(header, values, strict=True))
+        try:
+            row["env_steps"], row["eval_return_mean"] = int(row["env_steps"]), float(row["eval_return_mean"])
+        except ValueError:
+            raise CurveError(
+                f"{path} line {number}: env_steps {row['env_steps']!r} or eval_return_mean "
+                f"{row['eval_return_mean']!r} is not a number; delete that line or restore the file"
+            ) from None
+        rows.append(row)
+    return rows
 
 
 def plot_curves(runs: list[tuple], out_paths: str | list[str], title: str = "") -> list[dict]:

@@ -225,6 +225,27 @@ CASES = [
         ["--total-steps"],
     ),
     ("empty output dir", "new", ["--env", "pendulum", "--output-dir", ""], ["--output-dir is empty"]),
+    (
+        "misspelt env",
+        "new",
+        ["--env", "pendulm"],
+        ["unknown environment 'pendulm'", "did you mean pendulum?"],
+    ),
+    ("env without a value", "new", ["--env"], ["--env needs a value"]),
+    ("resume without a value", "new", ["--resume"], ["--resume needs a value"]),
+    ("preset without a value", "new", [*PENDULUM, "--preset"], ["--preset needs a value"]),
+    (
+        "resume for steps that are no number",
+        "finished",
+        ["--resume", "{dir}", "--total-steps", "abc"],
+        ["--total-steps 'abc' is not an integer"],
+    ),
+    (
+        "resume on devices that are no number",
+        "finished",
+        ["--resume", "{dir}", "--devices", "x"],
+        ["--devices 'x'"],
+    ),
 ]
 
 # Every integer flag, one past what an int32 holds.

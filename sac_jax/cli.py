@@ -1,0 +1,89 @@
+"""The command lines' shared way to refuse input: one line on stderr, `error: ...` naming the flag
+or file and the fix, exit status 2 (train.py, `python -m sac_jax.play`, `python -m sac_jax.plot`).
+
+argparse's own refusals print a usage block and then the message; `Parser` turns them into the
+same single line."""
+
+from __future__ import annotations
+
+import argparse
+import difflib
+import os
+import re
+import sys
+from typing import NoReturn
+
+from sac_jax.validation import INT32_MAX, ConfigError
+
+
+def fail(message: str, status: int = 2) -> NoReturn:
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(status)
+
+
+class UsageError(Exception):
+    """A command line argparse refused; the message is one line."""
+
+
+# argparse's phrasings, in the words the other errors use; the flag comes first.
+_PHRASES = (
+    (r"argument (-[^/:]+)(?:/\S+)?: expected one argument", r"\1 needs a value"),
+    (r"argument (-[^/:]+)(?:/\S+)?: expected at least one argument", r"\1 needs one or more values"),
+    (r"argument (-[^/:]+)(?:/\S+)?: invalid int value: (.*)", r"\1 \2 is not an integer"),
+    (r"argument (-[^/:]+)(?:/\S+)?: invalid float value: (.*)", r"\1 \2 is not a number"),
+    (r"the following arguments are required: (.*)", r"missing \1"),
+)
+
+
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser that raises UsageError instead of printing its usage and exiting."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{self._rephrase(message)} (see {self.prog} --help)")
+
+    def _rephrase(self, message: str) -> str:
+        unknown = re.fullmatch(r"unrecognized arguments: (.*)", message)
+        if unknown:
+            return self._unrecognized(unknown.group(1).split()[0])
+        for pattern, replacement in _PHRASES:
+            if re.fullmatch(pattern, message):
+                return re.sub(pattern, replacement, message)
+        return message
+
+    def _unrecognized(self, arg: str) -> str:
+        if not arg.startswith("-"):
+            return f"unexpected argument {arg!r}"
+        flag = arg.split("=", 1)[0]
+        close = difflib.get_close_matches(flag, list(self._option_string_actions), n=1)
+        return f"unrecognized flag {flag}" + (f"; did you mean {close[0]}?" if close else "")
+
+    def parse_or_fail(self, argv: list[str] | None = None) -> argparse.Namespace:
+        try:
+            return self.parse_args(argv)
+        except UsageError as e:
+            fail(str(e))
+
+
+def check_int(flag: str, value: int, low: int = 1, high: int = INT32_MAX) -> None:
+    """ConfigError unless low <= value <= high."""
+    if not low <= value <= high:
+        raise ConfigError(f"{flag} must be an integer in [{low:,}, {high:,}], got {value}")
+
+
+def check_output_file(flag: str, path: str, make_dirs: bool = False) -> None:
+    """ConfigError unless a file can be written at `path`: its directory exists and is writable
+    (with `make_dirs`: its nearest existing ancestor is a writable directory)."""
+    if not path or path.endswith(os.sep):
+        raise ConfigError(f"{flag} {path!r} is no file name; pass a path such as out/name")
+    directory = os.path.dirname(os.path.abspath(path))
+    if make_dirs:
+        while not os.path.lexists(directory):
+            directory = os.path.dirname(directory)
+    if not os.path.lexists(directory):
+        raise ConfigError(
+            f"{flag} {path}: directory {directory} does not exist; create it or choose another path"
+        )
+    if not os.path.isdir(directory):
+        raise ConfigError(f"{flag} {path}: {directory} is a file, not a directory; choose another path")
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise ConfigError(f"{flag} {path}: {directory} is not writable; choose another path")
