@@ -134,7 +134,7 @@ def main(argv: list[str] | None = None) -> None:
     _initialize_distributed()
     from sac_jax import compile_cache, run
 
-    compile_cache.enable()
+    compile_cache.enable(defer_warning=True)  # said before compiling, not before a refusal
     from sac_jax.presets import SETTINGS, named
     from sac_jax.validation import ConfigError
 

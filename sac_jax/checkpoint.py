@@ -8,7 +8,11 @@ item of its own, so a policy can be loaded without reading the replay buffer.
 
 Writes are synchronous and atomic: orbax writes into a temporary directory and renames it only once
 complete, and lists only renamed ones, so a write cut off at any point (kill -9 included) is never
-read back. The last `keep` checkpoints are kept.
+read back. The last `keep` checkpoints are kept. A store opened for reading changes nothing in the
+directory; one opened for writing first removes what cut-off writes left.
+
+Orbax logs what it finds wrong with a damaged checkpoint before raising; the store's own one-line
+CheckpointError says it instead, so orbax's log lines are kept back while it reads and writes.
 
 Arrays are stored flat under numbered names, with their tree paths in the record: orbax cannot store
 zero-size arrays (MJX keeps some), and the record lets a mismatch be named leaf by leaf.
@@ -16,7 +20,10 @@ zero-size arrays (MJX keeps some), and the record lets a mismatch be named leaf 
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
+import shutil
 from typing import Any
 
 import jax
@@ -27,10 +34,20 @@ from sac_jax.validation import ConfigError
 
 FORMAT_VERSION = 2  # 2: the agent state is its own item
 DIRNAME = "checkpoints"
+# What orbax names the directory of a write until it is complete.
+_UNFINISHED = ".orbax-checkpoint-tmp"
 
 
 class CheckpointError(ConfigError):
     """A checkpoint that is missing, unreadable or does not fit the run; the message is one line."""
+
+
+class UnreadableCheckpoint(CheckpointError):
+    """A checkpoint whose files do not read back (damaged or cut short)."""
+
+    def __init__(self, path: str, reason: str):
+        super().__init__(f"checkpoint {path} is unreadable ({reason})")
+        self.path, self.reason = path, reason
 
 
 def _specs(tree) -> list[dict]:
@@ -73,18 +90,48 @@ def describe_mismatch(saved: list[dict], expected: list[dict]) -> str | None:
     return "; ".join(problems[:3]) + more
 
 
+@contextlib.contextmanager
+def _orbax_quiet():
+    logger = logging.getLogger("absl")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
+def _remove_unfinished_writes(directory: str) -> None:
+    """Orbax can do this too, but on a thread of its own that outlives the manager's close (and
+    then fails noisily at the interpreter's exit)."""
+    if os.path.isdir(directory):
+        for name in os.listdir(directory):
+            if _UNFINISHED in name:
+                shutil.rmtree(os.path.join(directory, name), ignore_errors=True)
+
+
+def _reason(error: Exception) -> str:
+    """A short account of an orbax or TensorStore failure, for a one-line message."""
+    first = (str(error).splitlines() or [""])[0].split(" See full TensorStore details")[0]
+    first = first if len(first) <= 100 else first[:97] + "..."
+    return f"{type(error).__name__}: {first}" if first else type(error).__name__
+
+
 class CheckpointStore:
-    """The checkpoints of one run directory: `save` after a chunk, `restore` to resume."""
+    """The checkpoints of one run directory: `save` after a chunk, `restore` to resume.
+    `create=False` opens an existing checkpoints/ for reading and writes nothing."""
 
     def __init__(self, run_dir: str, keep: int = 3, create: bool = True):
         self.directory = os.path.join(os.path.abspath(run_dir), DIRNAME)
         if not create and not os.path.isdir(self.directory):
             raise CheckpointError(f"{run_dir} has no {DIRNAME}/ directory; it is not a sac-jax run")
+        if create:
+            _remove_unfinished_writes(self.directory)
         options = ocp.CheckpointManagerOptions(
             max_to_keep=keep,
             enable_async_checkpointing=False,
             create=create,
-            cleanup_tmp_directories=True,
+            cleanup_tmp_directories=False,
             # Under jax.distributed each process reads (and process 0 alone writes) on its own,
             # with host arrays gathered beforehand: no barrier with the other processes.
             multiprocessing_options=ocp.options.MultiprocessingOptions(
@@ -93,11 +140,13 @@ class CheckpointStore:
             if jax.process_count() > 1
             else ocp.options.MultiprocessingOptions(),
         )
-        self._manager = ocp.CheckpointManager(self.directory, options=options)
+        with _orbax_quiet():
+            self._manager = ocp.CheckpointManager(self.directory, options=options)
 
     def steps(self) -> list[int]:
         """Env steps (per seed) of the complete checkpoints, oldest first."""
-        return sorted(self._manager.all_steps())
+        with _orbax_quiet():
+            return sorted(self._manager.all_steps())
 
     def save(self, env_steps: int, carry, record: dict) -> None:
         """Writes `carry` (a loop Carry) as two items, the agent and the rest, so that a policy can
@@ -106,12 +155,14 @@ class CheckpointStore:
         record = dict(record, format_version=FORMAT_VERSION, specs={k: _specs(v) for k, v in parts.items()})
         items = {name: ocp.args.StandardSave(_stored(tree)) for name, tree in parts.items()}
         args = ocp.args.Composite(record=ocp.args.JsonSave(record), **items)
-        self._manager.save(env_steps, args=args, force=True)
-        self._manager.wait_until_finished()
+        with _orbax_quiet():
+            self._manager.save(env_steps, args=args, force=True)
+            self._manager.wait_until_finished()
 
     def read_record(self, env_steps: int) -> dict:
-        restored = self._manager.restore(env_steps, args=ocp.args.Composite(record=ocp.args.JsonRestore()))
-        return restored.record
+        with _orbax_quiet():
+            args = ocp.args.Composite(record=ocp.args.JsonRestore())
+            return self._manager.restore(env_steps, args=args).record
 
     def restore(self, env_steps: int, like) -> tuple[Any, dict]:
         """Reads checkpoint `env_steps` into a Carry shaped like `like` (arrays or ShapeDtypeStructs)."""
@@ -128,7 +179,9 @@ class CheckpointStore:
         try:
             record = self.read_record(env_steps)
         except Exception as e:  # orbax raises many types for a damaged directory
-            raise CheckpointError(f"checkpoint {path} is unreadable ({type(e).__name__})") from None
+            raise UnreadableCheckpoint(path, _reason(e)) from None
+        if not isinstance(record, dict):
+            raise UnreadableCheckpoint(path, "its record is not a JSON object")
         version = record.get("format_version")
         if version != FORMAT_VERSION:
             raise CheckpointError(
@@ -136,7 +189,10 @@ class CheckpointStore:
                 "resume it with the sac-jax version that wrote it"
             )
         for name, like in likes.items():
-            mismatch = describe_mismatch(record.get("specs", {}).get(name, []), _specs(like))
+            try:
+                mismatch = describe_mismatch(record.get("specs", {}).get(name, []), _specs(like))
+            except (AttributeError, KeyError, TypeError):
+                raise UnreadableCheckpoint(path, "its record's array specs are damaged") from None
             if mismatch:
                 raise CheckpointError(f"checkpoint {path} does not fit this run: {mismatch}")
         flat = {name: jax.tree.flatten(like) for name, like in likes.items()}
@@ -150,10 +206,10 @@ class CheckpointStore:
         }
         try:
             items = {name: ocp.args.StandardRestore(tree) for name, tree in abstract.items()}
-            arrays = self._manager.restore(env_steps, args=ocp.args.Composite(**items))
+            with _orbax_quiet():
+                arrays = self._manager.restore(env_steps, args=ocp.args.Composite(**items))
         except Exception as e:
-            reason = (str(e).splitlines() or [""])[0][:160]
-            raise CheckpointError(f"checkpoint {path} is unreadable ({type(e).__name__}: {reason})") from None
+            raise UnreadableCheckpoint(path, _reason(e)) from None
         out = {}
         for name, (leaves, treedef) in flat.items():
             restored = [
@@ -163,13 +219,18 @@ class CheckpointStore:
             out[name] = jax.tree.unflatten(treedef, restored)
         return out, record
 
-    def move_aside(self, env_steps: int) -> str:
-        """Renames checkpoint `env_steps` so that it is no longer listed; returns its new path."""
-        source = os.path.join(self.directory, str(env_steps))
-        target = os.path.join(self.directory, f"unreadable-{env_steps}")
-        os.replace(source, target)
-        self._manager.reload()
-        return target
-
     def close(self) -> None:
-        self._manager.close()
+        with _orbax_quiet():
+            self._manager.close()
+
+
+def move_aside(run_dir: str, env_steps: int) -> str:
+    """Renames checkpoint `env_steps` of a run so that no store lists it any more; returns its new
+    path. (Open stores do not see the change: close them first.)"""
+    directory = os.path.join(os.path.abspath(run_dir), DIRNAME)
+    source = os.path.join(directory, str(env_steps))
+    target, i = os.path.join(directory, f"unreadable-{env_steps}"), 2
+    while os.path.lexists(target):  # one moved aside by an earlier resume
+        target, i = os.path.join(directory, f"unreadable-{env_steps}-{i}"), i + 1
+    os.replace(source, target)
+    return target

@@ -8,7 +8,8 @@ Where it lives, first match wins:
   * $XDG_CACHE_HOME/sac-jax/xla, else ~/.cache/sac-jax/xla.
 
 The cache only saves time: a directory that cannot be created prints one warning and the run goes
-on without it.
+on without it. train.py defers that warning until a run is about to compile (`deferred_warning`),
+so that a command refused for a mistake says that mistake alone.
 """
 
 from __future__ import annotations
@@ -26,7 +27,32 @@ def default_dir() -> str:
     return os.path.join(base, "sac-jax", "xla")
 
 
-def enable() -> str | None:
+_deferred: list[str] = []
+
+
+def deferred_warning() -> str | None:
+    """The warning `enable(defer_warning=True)` kept back, once; None if there is none."""
+    return _deferred.pop() if _deferred else None
+
+
+def _unusable(path: str) -> str | None:
+    """Why JAX could not write its cache at `path`, or None. JAX makes the directory itself when it
+    first writes there, so that a command that compiles nothing leaves none behind."""
+    existing = os.path.abspath(path)
+    while not os.path.lexists(existing):
+        existing = os.path.dirname(existing)
+    if not os.path.isdir(existing):
+        return f"cannot create it: {existing} is not a directory"
+    if not os.access(existing, os.W_OK | os.X_OK):
+        return (
+            "not writable"
+            if existing == os.path.abspath(path)
+            else f"cannot create it: {existing} is not writable"
+        )
+    return None
+
+
+def enable(defer_warning: bool = False) -> str | None:
     """Turns the cache on and returns its directory, or None when it is off or unusable."""
     current = jax.config.jax_compilation_cache_dir
     if current:
@@ -34,17 +60,16 @@ def enable() -> str | None:
     path = os.environ.get("SAC_JAX_CACHE_DIR") or default_dir()
     if path.lower() == OFF:
         return None
-    try:
-        os.makedirs(path, exist_ok=True)
-        problem = None if os.access(path, os.W_OK) else "not writable"
-    except OSError as e:
-        problem = f"cannot create it: {e.strerror}"
+    problem = _unusable(path)
     if problem:
-        print(
-            f"warning: compilation cache off: {path}: {problem}; "
-            f"set SAC_JAX_CACHE_DIR to a writable directory, or to {OFF}",
-            file=sys.stderr,
+        message = (
+            f"compilation cache off: {path}: {problem}; "
+            f"set SAC_JAX_CACHE_DIR to a writable directory, or to {OFF}"
         )
+        if defer_warning:
+            _deferred[:] = [message]
+        else:
+            print(f"warning: {message}", file=sys.stderr)
         return None
     jax.config.update("jax_compilation_cache_dir", path)
     if "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:

@@ -50,6 +50,43 @@ def keep_rows(path: str, rows: int) -> None:
     os.replace(tmp, path)
 
 
+def resume_problem(run_dir: str, rows: tuple[int, int]) -> str | None:
+    """Why a resumed run could not continue its files from the `rows` (progress.csv, system.csv)
+    its checkpoint counted, or None: checked before the run changes any of them."""
+    if not os.access(run_dir, os.W_OK | os.X_OK):
+        return "the run directory is not writable"
+    for name, count in zip(("progress.csv", "system.csv"), rows, strict=True):
+        problem = _csv_problem(os.path.join(run_dir, name), count)
+        if problem:
+            return f"{name} {problem}"
+    tensorboard = os.path.join(run_dir, "tensorboard")
+    if os.path.lexists(tensorboard) and not os.path.isdir(tensorboard):
+        return "tensorboard is not a directory"
+    return None
+
+
+def _csv_problem(path: str, rows: int) -> str | None:
+    try:
+        with open(path, newline="") as f:
+            lines = f.readlines()
+    except FileNotFoundError:
+        return "is missing"
+    except OSError as e:
+        return f"cannot be read ({e.strerror})"
+    except UnicodeDecodeError:
+        return "is not text"
+    whole = 0
+    while whole < min(len(lines), rows + 1) and lines[whole].endswith("\n"):
+        whole += 1
+    if whole == 0:
+        return "has no header line"
+    if whole < rows + 1:
+        return f"has {whole - 1} complete rows where its checkpoint counted {rows}"
+    if not os.access(path, os.W_OK):
+        return "is not writable"
+    return None
+
+
 class _Csv:
     def __init__(self, path: str, fields: tuple[str, ...], keep: int | None):
         if keep is None:

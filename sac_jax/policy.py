@@ -8,6 +8,7 @@ the agent saw: with `--time-feature`, the remaining fraction of the episode come
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from typing import NamedTuple
 
@@ -17,10 +18,11 @@ import jax.numpy as jnp
 import envs
 from envs import wrappers
 from sac_jax.agent import SACState, make_agent
-from sac_jax.checkpoint import CheckpointError, CheckpointStore
+from sac_jax.checkpoint import CheckpointError, CheckpointStore, UnreadableCheckpoint
 from sac_jax.config import TrainConfig
 from sac_jax.loop import agent_keys, wrap_for_training
 from sac_jax.saved_config import load_config
+from sac_jax.validation import ConfigError, validate
 
 
 class Policy(NamedTuple):
@@ -40,7 +42,11 @@ def load_policy(run_dir: str, seed_index: int = 0, checkpoint: int | None = None
     agents variant-major: index v * num_seeds + s.
 
     Reads only the agent state, never the replay buffer."""
-    config = load_config(run_dir)
+    config = load_config(run_dir, source=run_dir)
+    try:  # on one device: a policy acts anywhere, whatever the run trained on
+        validate(dataclasses.replace(config, output_dir=None, devices=1))
+    except ConfigError as e:
+        raise ConfigError(f"{run_dir}: config.json: {e}; correct it or restore it from a backup") from None
     if not 0 <= seed_index < config.num_agents:
         trained = f"{config.num_seeds} seed(s)"
         if config.variants:
@@ -61,7 +67,15 @@ def load_policy(run_dir: str, seed_index: int = 0, checkpoint: int | None = None
                 f"available: {', '.join(map(str, steps))}"
             )
         like = jax.eval_shape(jax.vmap(agent.init), agent_keys(config))
-        states, record = store.restore_agent(step, like)
+        try:
+            states, record = store.restore_agent(step, like)
+        except UnreadableCheckpoint as e:
+            others = [s for s in steps if s != step]
+            if not others:
+                raise
+            raise CheckpointError(
+                f"{e}; --checkpoint can pick another: {', '.join(map(str, others))}"
+            ) from None
     finally:
         store.close()
     state = jax.tree.map(lambda x: x[seed_index], states)

@@ -30,15 +30,16 @@ import jax.numpy as jnp
 import numpy as np
 from jax.experimental import multihost_utils
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import Progress
 
 import envs
-from sac_jax import compile_ahead, guard, replay, resources, stop_signals, terminal
-from sac_jax.checkpoint import CheckpointError, CheckpointStore
+from sac_jax import compile_ahead, compile_cache, guard, replay, resources, stop_signals, terminal
+from sac_jax.checkpoint import DIRNAME, CheckpointError, CheckpointStore, UnreadableCheckpoint, move_aside
 from sac_jax.config import TrainConfig, checkpoint_chunks, to_dict
 from sac_jax.fused_rows import FusedRows, json_metrics, metrics_from_json
 from sac_jax.host_memory import release_free_memory
-from sac_jax.logger import RunLogger
+from sac_jax.logger import RunLogger, resume_problem
 from sac_jax.loop import Carry, Trainer, agent_keys, make_trainer
 from sac_jax.plotting import plot_curves, read_curve
 from sac_jax.saved_config import config_differences, load_config, with_defaults
@@ -137,6 +138,7 @@ class LoadedRun(NamedTuple):
     trainer: Trainer
     carry: Carry  # every array of the loop state, each with a leading seed axis
     record: dict  # the checkpoint's record: env_steps, chunk, wall_time, config, ...
+    unreadable: tuple[int, ...] = ()  # newer checkpoints that did not read back (`resume` moves them)
 
 
 def load_run(
@@ -145,8 +147,9 @@ def load_run(
     console: Console | None = None,
     devices: int | None = None,
 ) -> LoadedRun:
-    """The last complete checkpoint of a run directory, checked against its config.json, laid out
-    on this run's devices (`devices`: another device count than config.json's).
+    """The last complete checkpoint of a run directory that reads back, checked against its
+    config.json, laid out on this run's devices (`devices`: another device count than
+    config.json's). Reads the run directory and changes nothing in it.
 
     A checkpoint holds the carry's global arrays, which have the same shapes on any number of
     devices: agent states, keys and counters are kept exactly, and so are the env states (device
@@ -154,20 +157,15 @@ def load_run(
     device count, one ring per data-parallel device; on another count it is re-split
     (`sharding.reshard_replay`), and the continuation draws other random numbers than the original
     device count would have."""
-    console = console or terminal.stderr_console()
-    config = load_config(run_dir)
-    if total_steps is not None:
-        config = dataclasses.replace(config, total_steps=total_steps)
-    if devices is not None:
-        config = dataclasses.replace(config, devices=devices)
-    validate(dataclasses.replace(config, output_dir=None))
+    del console  # kept for callers; loading prints nothing
+    config = _resumed_config(run_dir, total_steps, devices)
     store = CheckpointStore(run_dir, keep=config.keep_checkpoints, create=False)
     try:
         steps = store.steps()
         if not steps:
             raise CheckpointError(f"--resume {run_dir}: no complete checkpoint yet; start a new run instead")
         job = _build(config)
-        carry, record = _restore_latest(store, steps, job.carry_shapes, console)
+        carry, record, unreadable = _restore_latest(store, steps, job.carry_shapes, run_dir)
     finally:
         store.close()
     saved_shards = record.get("data_shards", 1)
@@ -181,7 +179,30 @@ def load_run(
     )
     if differences:
         raise CheckpointError(f"--resume {run_dir}: {'; '.join(differences[:3])}; restore config.json")
-    return LoadedRun(config, job.trainer, carry, record)
+    return LoadedRun(config, job.trainer, carry, record, unreadable)
+
+
+def _resumed_config(run_dir: str, total_steps: int | None, devices: int | None) -> TrainConfig:
+    """config.json with the changes a resumed run may make, validated. A mistake that config.json
+    makes without those changes is config.json's, and named so."""
+    saved = load_config(run_dir)
+    config = saved
+    if total_steps is not None:
+        config = dataclasses.replace(config, total_steps=total_steps)
+    if devices is not None:
+        config = dataclasses.replace(config, devices=devices)
+    try:
+        validate(dataclasses.replace(config, output_dir=None))
+    except ConfigError as error:
+        try:
+            validate(dataclasses.replace(saved, output_dir=None))
+        except ConfigError as saved_error:
+            if str(saved_error) == str(error):
+                raise ConfigError(
+                    f"--resume {run_dir}: config.json: {error}; correct it or restore it from a backup"
+                ) from None
+        raise
+    return config
 
 
 def resume(
@@ -192,7 +213,7 @@ def resume(
     devices: int | None = None,
 ) -> RunResult:
     """Continues the run in `run_dir` from its last complete checkpoint (optionally for longer, or
-    on another number of devices)."""
+    on another number of devices). A refusal leaves the run directory as it was."""
     console = console or terminal.stderr_console()
     loaded = load_run(run_dir, total_steps, console, devices)
     config, record = loaded.config, loaded.record
@@ -200,26 +221,39 @@ def resume(
     if record["chunk"] >= loaded.trainer.schedule.num_chunks and not record.get("fused_rows"):
         raise ConfigError(
             f"--resume {run_dir}: the run is complete at {record['env_steps']:,} env steps; "
-            f"pass --total-steps above {config.total_steps:,} to train longer"
+            f"pass --total-steps above {record['env_steps']:,} to train longer"
         )
-    if (total_steps is not None or devices is not None) and jax.process_index() == 0:
-        _write_json_atomically(os.path.join(run_dir, "config.json"), to_dict(config))
+    if jax.process_index() == 0:
+        problem = resume_problem(run_dir, record["rows"])
+        if problem:
+            raise ConfigError(f"--resume {run_dir}: {problem}; restore it from a backup, or start a new run")
+        for step in loaded.unreadable:
+            aside = move_aside(run_dir, step)
+            console.print(
+                f"[yellow]warning:[/] checkpoint {step} does not read back; moved to {escape(aside)}, "
+                "resuming from the one before"
+            )
+        if total_steps is not None or devices is not None:
+            _write_json_atomically(os.path.join(run_dir, "config.json"), to_dict(config))
     job = _Job(config, loaded.trainer, jax.eval_shape(lambda: loaded.carry))
     return _train(job, run_dir, (loaded.carry, record), console, should_stop)
 
 
-def _restore_latest(store: CheckpointStore, steps: list[int], shapes: Carry, console: Console):
-    """The newest checkpoint that reads back. An unreadable one is moved aside (kept for
-    inspection, out of the way of the checkpoint that will replace it) and the previous one tried."""
+def _restore_latest(store: CheckpointStore, steps: list[int], shapes: Carry, run_dir: str):
+    """The newest checkpoint that reads back, its record, and the newer ones that did not. Other
+    problems of a checkpoint (another format, another shape) stand."""
+    unreadable: list[UnreadableCheckpoint] = []
     for step in reversed(steps):
         try:
-            return store.restore(step, shapes)
-        except CheckpointError as e:
-            if "unreadable" not in str(e) or step == steps[0]:
-                raise
-            aside = store.move_aside(step)
-            console.print(f"[yellow]warning:[/] {e}; moved to {aside}; trying the previous checkpoint")
-    raise AssertionError("unreachable")
+            carry, record = store.restore(step, shapes)
+        except UnreadableCheckpoint as e:
+            unreadable.append(e)
+            continue
+        return carry, record, tuple(steps[len(steps) - len(unreadable) :])
+    found = ", ".join(f"{DIRNAME}/{os.path.basename(e.path)} ({e.reason})" for e in unreadable)
+    raise CheckpointError(
+        f"--resume {run_dir}: no checkpoint reads back: {found}; nothing was changed; start a new run"
+    )
 
 
 class _Training:
@@ -492,6 +526,12 @@ def _train(
     should_stop: Callable[[int], bool] | None,
 ) -> RunResult:
     console.print(_describe(job, run_dir))
+    rounding = _rounding_note(job)
+    if rounding:
+        console.print(rounding)
+    cache_warning = compile_cache.deferred_warning()
+    if cache_warning:
+        console.print(f"[yellow]warning:[/] {escape(cache_warning)}")
     run = _Training(job, run_dir, restored, console)
     try:
         with stop_signals.stop_on_signals() as stop_request, contextlib.ExitStack() as cleanup:
@@ -562,6 +602,20 @@ def _describe(job: _Job, run_dir: str) -> str:
         f"{agents} x {config.num_envs} envs, replay {replay_rows} "
         f"transitions = {buffer_gib:.3f} GiB on {_devices(config, trainer)}; run dir {run_dir}"
         + (f"; built in {job.build_s:.1f} s" if job.build_s else "")
+    )
+
+
+def _rounding_note(job: _Job) -> str | None:
+    """Where the run's whole chunks take it past --total-steps, by how much and why."""
+    config, schedule = job.config, job.trainer.schedule
+    end = schedule.end(config.num_envs)
+    if end == config.total_steps:
+        return None
+    warm_up = schedule.prefill_steps * config.num_envs
+    parts = f"the warm-up ({warm_up:,}), then " if warm_up else ""
+    return (
+        f"note: --total-steps {config.total_steps:,} rounds up to {end:,} env steps: {parts}whole "
+        f"chunks of {schedule.chunk_steps * config.num_envs:,} (--eval-every) until it is reached"
     )
 
 

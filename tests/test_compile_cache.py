@@ -68,3 +68,22 @@ def test_a_read_only_directory_warns_and_the_program_still_runs(tmp_path):
     finally:
         locked.chmod(0o700)
     assert path == "None" and "not writable" in stderr
+
+
+def test_train_py_keeps_the_warning_back_until_a_run_compiles(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    script = (
+        "from sac_jax import compile_cache\n"
+        "print(compile_cache.enable(defer_warning=True))\n"
+        "print(compile_cache.deferred_warning())\n"
+        "print(compile_cache.deferred_warning())\n"
+    )
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
+    env.update(PYTHONPATH=ROOT, SAC_JAX_CACHE_DIR=str(blocker / "xla"))
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120
+    )
+    assert result.returncode == 0 and "compilation cache" not in result.stderr, result.stderr
+    returned, warning, again = result.stdout.strip().splitlines()
+    assert returned == "None" and warning.startswith("compilation cache off") and again == "None"
