@@ -44,11 +44,7 @@ def _unusable(path: str) -> str | None:
     if not os.path.isdir(existing):
         return f"cannot create it: {existing} is not a directory"
     if not os.access(existing, os.W_OK | os.X_OK):
-        return (
-            "not writable"
-            if existing == os.path.abspath(path)
-            else f"cannot create it: {existing} is not writable"
-        )
+        return f"{existing} is not writable"
     return None
 
 

@@ -52,16 +52,17 @@ def keep_rows(path: str, rows: int) -> None:
 
 def resume_problem(run_dir: str, rows: tuple[int, int]) -> str | None:
     """Why a resumed run could not continue its files from the `rows` (progress.csv, system.csv)
-    its checkpoint counted, or None: checked before the run changes any of them."""
+    its checkpoint counted, and the fix; None if it can. Asked before the run changes any of them."""
     if not os.access(run_dir, os.W_OK | os.X_OK):
-        return "the run directory is not writable"
+        return "the run directory is not writable; make it writable (chmod u+w) or copy the run"
+    restore = "restore it from a backup, or start a new run"
     for name, count in zip(("progress.csv", "system.csv"), rows, strict=True):
         problem = _csv_problem(os.path.join(run_dir, name), count)
         if problem:
-            return f"{name} {problem}"
+            return f"{name} {problem}; {restore}"
     tensorboard = os.path.join(run_dir, "tensorboard")
     if os.path.lexists(tensorboard) and not os.path.isdir(tensorboard):
-        return "tensorboard is not a directory"
+        return f"tensorboard is not a directory; {restore}"
     return None
 
 

@@ -194,15 +194,20 @@ def _resumed_config(run_dir: str, total_steps: int | None, devices: int | None) 
     try:
         validate(dataclasses.replace(config, output_dir=None))
     except ConfigError as error:
-        try:
-            validate(dataclasses.replace(saved, output_dir=None))
-        except ConfigError as saved_error:
-            if str(saved_error) == str(error):
-                raise ConfigError(
-                    f"--resume {run_dir}: config.json: {error}; correct it or restore it from a backup"
-                ) from None
+        if _fails_alike(saved, error):
+            raise ConfigError(
+                f"--resume {run_dir}: config.json: {error}; correct it or restore it from a backup"
+            ) from None
         raise
     return config
+
+
+def _fails_alike(config: TrainConfig, error: ConfigError) -> bool:
+    try:
+        validate(dataclasses.replace(config, output_dir=None))
+    except ConfigError as own:
+        return str(own) == str(error)
+    return False
 
 
 def resume(
@@ -224,19 +229,24 @@ def resume(
             f"pass --total-steps above {record['env_steps']:,} to train longer"
         )
     if jax.process_index() == 0:
-        problem = resume_problem(run_dir, record["rows"])
-        if problem:
-            raise ConfigError(f"--resume {run_dir}: {problem}; restore it from a backup, or start a new run")
-        for step in loaded.unreadable:
-            aside = move_aside(run_dir, step)
-            console.print(
-                f"[yellow]warning:[/] checkpoint {step} does not read back; moved to {escape(aside)}, "
-                "resuming from the one before"
-            )
-        if total_steps is not None or devices is not None:
-            _write_json_atomically(os.path.join(run_dir, "config.json"), to_dict(config))
+        _take_up(run_dir, loaded, total_steps is not None or devices is not None, console)
     job = _Job(config, loaded.trainer, jax.eval_shape(lambda: loaded.carry))
     return _train(job, run_dir, (loaded.carry, record), console, should_stop)
+
+
+def _take_up(run_dir: str, loaded: LoadedRun, config_changed: bool, console: Console) -> None:
+    """The last refusals of a resume, then its first changes to the run directory."""
+    problem = resume_problem(run_dir, loaded.record["rows"])
+    if problem:
+        raise ConfigError(f"--resume {run_dir}: {problem}")
+    for step in loaded.unreadable:  # out of the way of the checkpoint that will replace it
+        aside = move_aside(run_dir, step)
+        console.print(
+            f"[yellow]warning:[/] checkpoint {step} does not read back; moved to {escape(aside)}, "
+            "resuming from the one before"
+        )
+    if config_changed:
+        _write_json_atomically(os.path.join(run_dir, "config.json"), to_dict(loaded.config))
 
 
 def _restore_latest(store: CheckpointStore, steps: list[int], shapes: Carry, run_dir: str):
