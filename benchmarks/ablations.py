@@ -373,7 +373,7 @@ def main() -> None:
     common = dict(
         total_steps=args.steps,
         num_seeds=args.seeds,
-        checkpoint_every=10**12,
+        checkpoint_every=2**31 - 1,
         keep_checkpoints=1,
         learning_starts=min(base.learning_starts, args.steps),
         **({"eval_every": args.eval_every} if args.eval_every else {}),

@@ -97,7 +97,7 @@ def study_config(env: str, seeds: int, quick: bool, overrides: list[str], progra
         num_seeds=seeds,
         variant_specs=specs,
         # Written at a signal and at the end; a program that fits its budget never writes one before.
-        checkpoint_every=10**12,
+        checkpoint_every=2**31 - 1,
         keep_checkpoints=1,
         output_dir=program_dir,
     )
