@@ -2,6 +2,7 @@
 
 `make(name, **kwargs)` builds one unbatched environment; the training loop batches it with vmap and
 adds the time limit, action rescaling and automatic resets from `envs.wrappers`.
+`as_gymnasium(name, num_envs)` gives the batched environment as a `gymnasium.vector.VectorEnv`.
 """
 
 from __future__ import annotations
@@ -136,6 +137,40 @@ def make(name: str, **kwargs) -> Env:
 
         return playground.make(name, **kwargs)
     return _REGISTRY[name](**kwargs)
+
+
+def as_gymnasium(
+    name: str, num_envs: int, *, episode_length: int | None = None, autoreset_mode="NextStep", **kwargs
+):
+    """`num_envs` copies of the environment `name` as a `gymnasium.vector.VectorEnv`, stepped as one
+    batched, jitted MJX (or JAX) program; NumPy in and out (see envs/gymnasium_vector.py).
+
+    `episode_length`: the time limit, by default that of the Gymnasium task `name` ports (1000 for
+    the v5 tasks), else 1000. `autoreset_mode`: "NextStep", "SameStep" or "Disabled" (or a
+    `gymnasium.vector.AutoresetMode`). Other keyword arguments go to `make`."""
+    from envs import originals
+    from envs.gymnasium_vector import MjxVectorEnv
+
+    if episode_length is None:
+        episode_length = originals.time_limit(name) or 1000
+    try:
+        env, jitted = _vector_programs(name, tuple(sorted(kwargs.items())), num_envs)
+    except TypeError:  # unhashable keyword arguments: programs of its own
+        env, jitted = make(name, **kwargs), None
+    return MjxVectorEnv(env, num_envs, episode_length, autoreset_mode, jitted)
+
+
+@functools.lru_cache(maxsize=8)
+def _vector_programs(name: str, kwargs: tuple, num_envs: int):
+    """The env and jitted programs of `as_gymnasium(name, num_envs, **kwargs)`, shared by every
+    vector env of the same name, arguments and size: tracing an MJX step and reset takes 5 to 15 s
+    on a CPU, and a program traced once is not traced again."""
+    from envs.gymnasium_vector import programs
+
+    if not isinstance(num_envs, int) or num_envs <= 0:
+        raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+    env = make(name, **dict(kwargs))
+    return env, programs(env, num_envs)
 
 
 def register(name: str, factory: Callable[..., Env]) -> None:
