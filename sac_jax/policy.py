@@ -40,7 +40,7 @@ def load_policy(run_dir: str, seed_index: int = 0, checkpoint: int | None = None
     agents variant-major: index v * num_seeds + s.
 
     Reads only the agent state, never the replay buffer."""
-    config = load_config(run_dir)
+    config = load_config(run_dir, label="run directory")
     if not 0 <= seed_index < config.num_agents:
         trained = f"{config.num_seeds} seed(s)"
         if config.variants:

@@ -16,10 +16,11 @@ from sac_jax.validation import ConfigError
 RESUMABLE_CHANGES = ("total_steps", "devices")
 
 
-def load_config(run_dir: str) -> TrainConfig:
-    """The config.json of a run directory, with one-line errors for a missing or damaged one."""
+def load_config(run_dir: str, label: str = "--resume") -> TrainConfig:
+    """The config.json of a run directory, with one-line errors for a missing or damaged one, each
+    beginning with `label` and the directory (the flag or argument that named it)."""
     if not os.path.isdir(run_dir):
-        raise ConfigError(f"--resume {run_dir}: no such directory; pass the directory of an earlier run")
+        raise ConfigError(f"{label} {run_dir}: no such directory; pass the directory of an earlier run")
     path = os.path.join(run_dir, "config.json")
     try:
         with open(path) as f:
@@ -27,14 +28,14 @@ def load_config(run_dir: str) -> TrainConfig:
         return from_dict(data)
     except FileNotFoundError:
         raise ConfigError(
-            f"--resume {run_dir}: no config.json there; it is not a sac-jax run directory"
+            f"{label} {run_dir}: no config.json there; it is not a sac-jax run directory"
         ) from None
     except (json.JSONDecodeError, UnicodeDecodeError):
         raise ConfigError(
-            f"--resume {run_dir}: config.json is not valid JSON; restore it from a backup"
+            f"{label} {run_dir}: config.json is not valid JSON; restore it from a backup"
         ) from None
     except (TypeError, AttributeError) as e:
-        raise ConfigError(f"--resume {run_dir}: config.json does not match this sac-jax ({e})") from None
+        raise ConfigError(f"{label} {run_dir}: config.json does not match this sac-jax ({e})") from None
 
 
 def with_defaults(saved: dict) -> dict:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import glob
+import json
 import os
 import struct
 
@@ -30,6 +31,17 @@ def cli_flags(output_dir: str, **overrides) -> list[str]:
     for name, value in {**FLAGS, **overrides}.items():
         flags += [f"--{name.replace('_', '-')}", str(value)]
     return flags
+
+
+def snapshot(path) -> dict:
+    """(size, mtime) of every file and directory under `path`: what a refused command must not touch."""
+    out = {}
+    for root, dirs, files in os.walk(path):
+        for name in dirs + files:
+            full = os.path.join(root, name)
+            stat = os.stat(full)
+            out[os.path.relpath(full, path)] = (stat.st_size, stat.st_mtime_ns)
+    return out
 
 
 def progress_rows(run_dir) -> list[dict]:
@@ -76,3 +88,61 @@ def _records(path: str, message_type):
             break  # a record cut off by a kill
         yield message_type.FromString(payload)
         offset += 12 + length + 4
+
+
+def inverted_pendulum_config(output_dir: str):
+    """A short run of the MJX InvertedPendulum: 2,000 env steps, a checkpoint at the end. Its
+    evaluation steps inside the training chunks (fused_eval), so the run compiles two MJX programs,
+    not four (still about 1.5 to 2.5 minutes on a 2-core CPU); it normalises observations, so that
+    an exported policy carries a normaliser."""
+    from sac_jax.config import SACConfig
+
+    sac = SACConfig(hidden_sizes=(32, 32), batch_size=64, normalize_observations=True)
+    return dataclasses.replace(
+        preset("inverted_pendulum"),
+        output_dir=str(output_dir),
+        total_steps=2000,
+        num_envs=4,
+        updates_per_step=1,
+        start_steps=500,
+        learning_starts=500,
+        eval_every=1000,
+        checkpoint_every=2000,
+        eval_episodes=2,
+        episode_length=200,
+        buffer_size=4000,
+        fused_eval=True,
+        sac=sac,
+    )
+
+
+def untrained_run(run_dir, config, env_steps: int = 1000) -> None:
+    """A run directory as `sac_jax.run` writes it (config.json, one checkpoint at `env_steps`)
+    without compiling or running the training loop: the agents' initial parameters, a normaliser
+    fed 256 random observations of per-dimension scales 0.1 to 2, and zeros for the rest of the
+    loop's state. For the tests of the commands that read a run's policy."""
+    import jax.numpy as jnp
+
+    import envs
+    from sac_jax import normalizer
+    from sac_jax.checkpoint import CheckpointStore
+    from sac_jax.config import to_dict
+    from sac_jax.loop import agent_keys, make_trainer
+
+    trainer = make_trainer(config, envs.make(config.env))
+    keys = agent_keys(config)
+    carry = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(trainer.init, keys))
+    agents = jax.vmap(trainer.agent.init)(keys)
+    scales = jnp.linspace(0.1, 2.0, trainer.obs_size)
+    obs = 0.3 + scales * jax.random.normal(jax.random.PRNGKey(1), (256, trainer.obs_size))
+    stats = jax.vmap(lambda s: normalizer.update(s, obs))(agents.obs_stats)
+    carry = carry._replace(sac=agents._replace(obs_stats=stats))
+    os.makedirs(run_dir)
+    with open(os.path.join(run_dir, "config.json"), "w") as f:
+        json.dump(to_dict(config), f, indent=2)
+    store = CheckpointStore(str(run_dir))
+    try:
+        record = dict(config=to_dict(config), chunk=0, env_steps=env_steps, wall_time=0.0, rows=[])
+        store.save(env_steps, carry, record)
+    finally:
+        store.close()

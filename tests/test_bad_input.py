@@ -6,24 +6,14 @@ as real processes."""
 from __future__ import annotations
 
 import json
-import os
 
 import pytest
 import run_helpers as runs
 from rich.console import Console
+from run_helpers import snapshot
 
 import train
 from sac_jax import run
-
-
-def snapshot(path) -> dict:
-    out = {}
-    for root, dirs, files in os.walk(path):
-        for name in dirs + files:
-            full = os.path.join(root, name)
-            stat = os.stat(full)
-            out[os.path.relpath(full, path)] = (stat.st_size, stat.st_mtime_ns)
-    return out
 
 
 @pytest.fixture(scope="module")
