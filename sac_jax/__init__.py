@@ -14,6 +14,7 @@ __all__ = [
     "SACState",
     "TrainConfig",
     "Transition",
+    "export_policy",
     "load_policy",
     "make_agent",
     "make_update",
@@ -21,9 +22,13 @@ __all__ = [
 
 
 def __getattr__(name: str):
-    # load_policy needs the environments (MuJoCo); importing sac_jax alone should not.
+    # load_policy and export_policy need the environments (MuJoCo); importing sac_jax alone should not.
     if name == "load_policy":
         from sac_jax.policy import load_policy
 
         return load_policy
+    if name == "export_policy":
+        from sac_jax.export import export_policy
+
+        return export_policy
     raise AttributeError(f"module 'sac_jax' has no attribute {name!r}")
