@@ -30,9 +30,12 @@ from envs import mjx_contacts
 
 def gymnasium_asset(xml_file: str) -> str:
     """Path of one of the model files shipped with Gymnasium's MuJoCo environments."""
-    import gymnasium.envs.mujoco as gym_mujoco
+    import importlib.util
 
-    return os.path.join(os.path.dirname(gym_mujoco.__file__), "assets", xml_file)
+    # Found, not imported: gymnasium.envs.mujoco imports its renderer, and with it GLFW's library,
+    # which a task that only reads the model file has no use for.
+    package = importlib.util.find_spec("gymnasium.envs.mujoco").submodule_search_locations[0]
+    return os.path.join(package, "assets", xml_file)
 
 
 class MjxEnv(Env):

@@ -3,83 +3,17 @@
 Runs deterministic episodes of the run's latest (or chosen) checkpoint on its environment, prints
 the mean, min and max return, and writes an MP4 of the first episode under RUN_DIR/videos/ (MuJoCo's
 renderer; `--no-video` skips it, `--html PATH` writes Brax's viewer for brax-* environments).
+MuJoCo is imported only once the flags are read (sac_jax.opengl): with `--no-video` it loads no
+OpenGL backend at all, and for a video it uses MUJOCO_GL's, EGL unless the variable is set.
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 
-# MuJoCo reads this when first imported; EGL works headless with a GPU driver or Mesa's libEGL.
-os.environ.setdefault("MUJOCO_GL", "egl")
-try:
-    import mujoco  # noqa: F401
-except (AttributeError, ImportError, OSError, RuntimeError) as error:  # e.g. EGL asked for, no libEGL
-    sys.stderr.write(
-        f"error: MuJoCo cannot start its OpenGL backend MUJOCO_GL={os.environ['MUJOCO_GL']} ({error}); "
-        "install libEGL or OSMesa (then MUJOCO_GL=osmesa), or use MUJOCO_GL=glfw on a desktop\n"
-    )
-    raise SystemExit(2) from None
-
-import argparse  # noqa: E402
-from typing import NamedTuple  # noqa: E402
-
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-import envs  # noqa: E402
-from envs import wrappers  # noqa: E402
-from sac_jax import render  # noqa: E402
-from sac_jax.episodes import run_episodes as batched_episodes  # noqa: E402
-from sac_jax.policy import Policy, load_policy  # noqa: E402
-from sac_jax.validation import ConfigError  # noqa: E402
-
-
-class Episodes(NamedTuple):
-    returns: np.ndarray  # (episodes,)
-    lengths: np.ndarray  # (episodes,)
-    first_qpos: np.ndarray | None  # (1 + length of episode 0, nq), for the video
-    first_states: list | None  # pipeline states of episode 0, for the HTML viewer
-
-
-def run_episodes(policy: Policy, episodes: int, key: jax.Array, video: bool, html: bool) -> Episodes:
-    config = policy.config
-    env = envs.make(config.env)
-    episode_env = wrappers.TimeLimit(env, config.episode_length)
-    if config.time_feature:
-        episode_env = wrappers.TimeFeature(episode_env, config.episode_length)
-    qpos_of = render.scene(env)[1] if video else (lambda state: jnp.zeros(()))
-
-    def first(state):
-        return jax.tree.map(lambda x: x[0], state.pipeline_state)
-
-    def record(state):  # episode 0's frame of the video and state of the HTML viewer
-        return qpos_of(first(state)), first(state) if html else None
-
-    @jax.jit
-    def rollout(key):
-        result, ((qpos0, state0), (qpos, states)) = batched_episodes(
-            episode_env, policy.act, key, episodes, config.episode_length, record
-        )
-        return result.episode_return, result.episode_length, qpos0, qpos, state0, states
-
-    total, length, qpos0, qpos, state0, states = jax.device_get(rollout(key))
-    n = int(length[0])
-    first_qpos = np.concatenate([qpos0[None], qpos[:n]]) if video else None
-    first_states = None
-    if html:
-        first_states = [state0] + [jax.tree.map(lambda x, t=t: x[t], states) for t in range(n)]
-    return Episodes(np.asarray(total), np.asarray(length), first_qpos, first_states)
-
-
-def _free_path(path: str) -> str:
-    """`path`, or path-2, path-3, ... if it exists: a video is never overwritten."""
-    stem, ext = os.path.splitext(path)
-    candidate, i = path, 2
-    while os.path.exists(candidate):
-        candidate, i = f"{stem}-{i}{ext}", i + 1
-    return candidate
+from sac_jax.errors import ConfigError
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -95,6 +29,22 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
     args = parser.parse_args(argv)
+    video = not args.no_video
+    from sac_jax import opengl
+
+    try:
+        opengl.choose(video)  # before anything imports MuJoCo
+    except opengl.OpenGLError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    import jax
+
+    import envs
+    from sac_jax import render
+    from sac_jax.paths import free_path
+    from sac_jax.playback import run_episodes
+    from sac_jax.policy import load_policy
+
     try:
         for name in ("episodes", "width", "height"):
             if getattr(args, name) <= 0:
@@ -105,9 +55,8 @@ def main(argv: list[str] | None = None) -> None:
             raise ConfigError(f"--html {args.html} already exists; choose a new path")
         if args.html:
             render.check_html(envs.make(env_name))
-        video = not args.no_video
         if video:
-            render.scene(envs.make(env_name))  # fails early for an environment without a model
+            render.check_context(render.scene(envs.make(env_name))[0])  # fails early: no model, no GL
         result = run_episodes(policy, args.episodes, jax.random.PRNGKey(args.key), video, bool(args.html))
         print(
             f"{env_name}: policy of seed {policy.seed} at {policy.env_steps:,} env steps; "
@@ -119,7 +68,7 @@ def main(argv: list[str] | None = None) -> None:
             path = args.video or os.path.join(
                 args.run_dir, "videos", f"{policy.env_steps}-seed{policy.seed}.mp4"
             )
-            path = _free_path(path)
+            path = free_path(path)
             os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
             env = envs.make(env_name)
             mj_model, _ = render.scene(env)

@@ -1,8 +1,9 @@
 """Drawing episodes: MuJoCo's offscreen renderer to an MP4, or Brax's HTML viewer.
 
 MuJoCo picks its OpenGL backend from MUJOCO_GL when it is first imported; headless machines need
-`egl` (a GPU driver, or Mesa's libEGL on a CPU) or `osmesa` (Mesa's software renderer). `sac_jax.play`
-sets `egl` unless the variable is already set.
+`egl` (a GPU driver, or Mesa's libEGL on a CPU) or `osmesa` (Mesa's software renderer, Debian's
+`libosmesa6`). `sac_jax.play` sets `egl` for a video unless the variable is already set, and no
+backend at all without one (sac_jax.opengl).
 """
 
 from __future__ import annotations
@@ -44,14 +45,7 @@ def frames(mj_model, qpos: np.ndarray, width: int = 640, height: int = 480) -> n
         camera.trackbodyid = int(mj_model.jnt_bodyid[0])
         camera.distance = 3.0 * float(mj_model.stat.extent) ** 0.5
         camera.elevation = -20.0
-    try:
-        renderer = mujoco.Renderer(mj_model, height, width)
-    except Exception as e:  # no OpenGL context on this machine
-        reason = (str(e).splitlines() or [""])[0]
-        raise ConfigError(
-            f"cannot render ({type(e).__name__}: {reason}); set MUJOCO_GL=egl "
-            "(GPU driver or Mesa libEGL) or MUJOCO_GL=osmesa (apt install libosmesa6), or pass --no-video"
-        ) from None
+    renderer = _renderer(mj_model, width, height)
     images = np.empty((len(qpos), height, width, 3), np.uint8)
     with renderer:
         for t, q in enumerate(qpos):
@@ -60,6 +54,24 @@ def frames(mj_model, qpos: np.ndarray, width: int = 640, height: int = 480) -> n
             renderer.update_scene(data, camera)
             images[t] = renderer.render()
     return images
+
+
+def check_context(mj_model) -> None:
+    """ConfigError now, before any episode runs, if this machine cannot draw `mj_model`."""
+    _renderer(mj_model, 16, 16).close()
+
+
+def _renderer(mj_model, width: int, height: int):
+    import mujoco
+
+    try:
+        return mujoco.Renderer(mj_model, height, width)
+    except Exception as e:  # no OpenGL context on this machine
+        reason = (str(e).splitlines() or [""])[0]
+        raise ConfigError(
+            f"cannot render ({type(e).__name__}: {reason}); set MUJOCO_GL=egl "
+            "(GPU driver or Mesa libEGL) or MUJOCO_GL=osmesa (apt install libosmesa6), or pass --no-video"
+        ) from None
 
 
 def write_mp4(path: str, images: Sequence[np.ndarray], fps: float) -> None:

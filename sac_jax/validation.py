@@ -10,11 +10,8 @@ import jax
 import envs
 from sac_jax.agent import MATMUL_PRECISIONS, OPTIMIZERS
 from sac_jax.config import TrainConfig
+from sac_jax.errors import ConfigError
 from sac_jax.networks import ACTIVATIONS, INITS
-
-
-class ConfigError(ValueError):
-    """A user-facing configuration mistake; its message is one line."""
 
 
 def _positive_int(name: str, value: int) -> None:

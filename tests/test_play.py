@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import ctypes.util
+import json
 import os
 import subprocess
 import sys
@@ -115,3 +117,48 @@ def test_play_without_a_working_opengl_backend_says_so_on_one_line(tmp_path):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "MUJOCO_GL=no-such-backend" in lines[0] and "osmesa" in lines[0]
     assert "Traceback" not in result.stderr
+
+
+# play.main in a fresh interpreter, then the OpenGL modules that interpreter imported.
+NO_VIDEO = """
+import json, sys
+from sac_jax import opengl, play
+play.main([sys.argv[1], "--episodes", "2", "--no-video"])
+print(json.dumps(dict(gl=opengl.loaded_modules(), mujoco_gl=__import__("os").environ["MUJOCO_GL"])))
+"""
+
+
+def test_play_without_video_loads_no_opengl_at_all(trained):
+    """Whatever MUJOCO_GL says (here a backend that cannot load), --no-video imports MuJoCo with
+    MUJOCO_GL=disable: no EGL, OSMesa, GLFW or PyOpenGL in the process."""
+    env = dict(os.environ, MUJOCO_GL="no-such-backend")
+    result = subprocess.run(
+        [sys.executable, "-c", NO_VIDEO, str(trained)], capture_output=True, text=True, cwd=runs.ROOT, env=env
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    lines = result.stdout.strip().splitlines()
+    assert "2 deterministic episodes: return mean" in lines[0]
+    assert json.loads(lines[-1]) == dict(gl=[], mujoco_gl="disable")
+    assert not (trained / "videos").exists()
+
+
+@pytest.mark.skipif(
+    ctypes.util.find_library("OSMesa") is None,
+    reason="Mesa's OSMesa library is not installed (Debian: apt-get install libosmesa6)",
+)
+@pytest.mark.filterwarnings(r"ignore:os\.fork\(\) was called:RuntimeWarning")
+def test_play_renders_a_video_with_osmesa_on_the_cpu(trained, tmp_path):
+    import imageio.v2 as imageio
+
+    video = tmp_path / "osmesa.mp4"
+    env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
+    env["MUJOCO_GL"] = "osmesa"
+    argv = [str(trained), "--episodes", "1", "--video", str(video), "--width", "160", "--height", "120"]
+    result = subprocess.run(
+        [sys.executable, "-m", "sac_jax.play", *argv], capture_output=True, text=True, cwd=runs.ROOT, env=env
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    reader = imageio.get_reader(str(video))
+    assert reader.count_frames() == 201
+    frame = reader.get_data(100)
+    assert frame.shape == (120, 160, 3) and frame.std() > 5
