@@ -93,7 +93,7 @@ def _records(path: str, message_type):
 def inverted_pendulum_config(output_dir: str):
     """A short run of the MJX InvertedPendulum: 2,000 env steps, a checkpoint at the end. Its
     evaluation steps inside the training chunks (fused_eval), so the run compiles two MJX programs,
-    not four (still about 1.5 to 2.5 minutes on a 2-core CPU); it normalises observations, so that
+    not four (still 1 to 4 minutes on a shared 2-core CPU); it normalises observations, so that
     an exported policy carries a normaliser."""
     from sac_jax.config import SACConfig
 
@@ -118,25 +118,29 @@ def inverted_pendulum_config(output_dir: str):
 
 def untrained_run(run_dir, config, env_steps: int = 1000) -> None:
     """A run directory as `sac_jax.run` writes it (config.json, one checkpoint at `env_steps`)
-    without compiling or running the training loop: the agents' initial parameters, a normaliser
-    fed 256 random observations of per-dimension scales 0.1 to 2, and zeros for the rest of the
-    loop's state. For the tests of the commands that read a run's policy."""
+    without compiling or running the training loop, for the tests of the commands that read a run's
+    policy: the agents' initial parameters and a normaliser fed 256 random observations of
+    per-dimension scales 0.1 to 2. The rest of the loop's state is a placeholder (tracing the MJX
+    reset for its true shapes costs half a minute on a CPU), so the run cannot be resumed."""
     import jax.numpy as jnp
 
     import envs
-    from sac_jax import normalizer
+    from sac_jax import make_agent, normalizer
+    from sac_jax.carry import Carry
     from sac_jax.checkpoint import CheckpointStore
     from sac_jax.config import to_dict
-    from sac_jax.loop import agent_keys, make_trainer
+    from sac_jax.loop import agent_keys, wrap_for_training
 
-    trainer = make_trainer(config, envs.make(config.env))
+    env = envs.make(config.env)
+    obs_size = wrap_for_training(env, config).observation_size
+    agent = make_agent(config.sac, obs_size, env.action_size)
     keys = agent_keys(config)
-    carry = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(trainer.init, keys))
-    agents = jax.vmap(trainer.agent.init)(keys)
-    scales = jnp.linspace(0.1, 2.0, trainer.obs_size)
-    obs = 0.3 + scales * jax.random.normal(jax.random.PRNGKey(1), (256, trainer.obs_size))
-    stats = jax.vmap(lambda s: normalizer.update(s, obs))(agents.obs_stats)
-    carry = carry._replace(sac=agents._replace(obs_stats=stats))
+    agents = jax.jit(jax.vmap(agent.init))(keys)
+    scales = jnp.linspace(0.1, 2.0, obs_size)
+    obs = 0.3 + scales * jax.random.normal(jax.random.PRNGKey(1), (256, obs_size))
+    stats = jax.jit(jax.vmap(lambda s: normalizer.update(s, obs)))(agents.obs_stats)
+    placeholder = jnp.zeros((config.num_agents,), jnp.int32)
+    carry = Carry(agents._replace(obs_stats=stats), placeholder, placeholder, keys, placeholder)
     os.makedirs(run_dir)
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         json.dump(to_dict(config), f, indent=2)

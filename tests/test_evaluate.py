@@ -75,7 +75,7 @@ def test_evaluate_with_a_short_time_limit_truncates(inverted_pendulum_run, tmp_p
         assert report[engine]["length_max"] == 3  # the pole takes longer than 3 steps to fall
 
 
-@pytest.mark.slow  # trains the short run: about 1.5 to 2.5 minutes on a 2-core CPU
+@pytest.mark.slow  # trains the short run: 1 to 4 minutes on a shared 2-core CPU
 def test_evaluate_a_trained_run(trained_inverted_pendulum_run, capsys):
     out, report = run_evaluate([str(trained_inverted_pendulum_run), "--episodes", str(EPISODES)], capsys)
     assert "at 2,000 env steps" in out and report["checkpoint_env_steps"] == 2000

@@ -143,7 +143,7 @@ def test_export_as_a_command_and_its_bad_input(inverted_pendulum_run, tmp_path, 
     assert (snapshot(run_dir), snapshot(tmp_path)) == before and path.read_bytes() == written
 
 
-@pytest.mark.slow  # trains the short run: about 1.5 to 2.5 minutes on a 2-core CPU
+@pytest.mark.slow  # trains the short run: 1 to 4 minutes on a shared 2-core CPU
 def test_a_trained_policy_exported(trained_inverted_pendulum_run, tmp_path):
     run_dir = str(trained_inverted_pendulum_run)
     path = export_policy(run_dir, str(tmp_path / "policy.npz"))

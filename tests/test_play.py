@@ -121,10 +121,10 @@ def test_play_without_a_working_opengl_backend_says_so_on_one_line(tmp_path):
 
 # play.main in a fresh interpreter, then the OpenGL modules that interpreter imported.
 NO_VIDEO = """
-import json, sys
+import json, os, sys
 from sac_jax import opengl, play
 play.main([sys.argv[1], "--episodes", "2", "--no-video"])
-print(json.dumps(dict(gl=opengl.loaded_modules(), mujoco_gl=__import__("os").environ["MUJOCO_GL"])))
+print(json.dumps(dict(gl=opengl.loaded_modules(), mujoco_gl=os.environ["MUJOCO_GL"])))
 """
 
 
@@ -153,7 +153,8 @@ def test_play_renders_a_video_with_osmesa_on_the_cpu(trained, tmp_path):
     video = tmp_path / "osmesa.mp4"
     env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
     env["MUJOCO_GL"] = "osmesa"
-    argv = [str(trained), "--episodes", "1", "--video", str(video), "--width", "160", "--height", "120"]
+    # 3 episodes, as the EGL video test plays: its compiled rollout serves this one too
+    argv = [str(trained), "--episodes", "3", "--video", str(video), "--width", "160", "--height", "120"]
     result = subprocess.run(
         [sys.executable, "-m", "sac_jax.play", *argv], capture_output=True, text=True, cwd=runs.ROOT, env=env
     )
