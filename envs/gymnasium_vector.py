@@ -156,7 +156,7 @@ class MjxVectorEnv(VectorEnv):
         else:
             self._state = self._jitted.select(jnp.asarray(mask), fresh, self._state)
             self._ended[mask] = False
-        return np.asarray(self._state.obs), {}
+        return np.array(self._state.obs), {}
 
     def step(self, actions):
         if self._state is None:
@@ -175,8 +175,9 @@ class MjxVectorEnv(VectorEnv):
         self._state, self._key, out = self._jitted.advance(
             self._state, actions, self._key, self._limit, jnp.asarray(reset_before), self._same_step
         )
-        out = jax.device_get(out)
-        terminated, truncated = np.asarray(out["terminated"]), np.asarray(out["truncated"])
+        # Writable copies, as Gymnasium's own vector envs return (JAX's host arrays are read-only).
+        out = jax.tree.map(np.array, jax.device_get(out))
+        terminated, truncated = out["terminated"], out["truncated"]
         ended = terminated | truncated
         self._ended = ended
         stepped = ~reset_before
@@ -184,14 +185,14 @@ class MjxVectorEnv(VectorEnv):
         if self.autoreset_mode == AutoresetMode.SAME_STEP and ended.any():
             final_obs = np.full(self.num_envs, None, dtype=object)
             for i in np.flatnonzero(ended):
-                final_obs[i] = np.array(out["final_obs"][i])
+                final_obs[i] = out["final_obs"][i]
             infos["final_obs"], infos["_final_obs"] = final_obs, ended.copy()
             infos["final_info"] = _with_masks(out["metrics"], ended)
             infos["_final_info"] = ended.copy()
             stepped = ~ended  # the others' infos are those of the reset, which has none
         infos.update(_with_masks(out["metrics"], stepped))
         rewards = np.asarray(out["reward"], np.float64)
-        return np.asarray(out["obs"]), rewards, terminated, truncated, infos
+        return out["obs"], rewards, terminated, truncated, infos
 
     def _checked_mask(self, mask) -> np.ndarray:
         # The same rules as Gymnasium's SyncVectorEnv.
@@ -212,5 +213,5 @@ def _with_masks(metrics: dict, mask: np.ndarray) -> dict:
         return {}
     out = {}
     for name, value in metrics.items():
-        out[name], out[f"_{name}"] = np.asarray(value), mask.copy()
+        out[name], out[f"_{name}"] = value.copy(), mask.copy()
     return out

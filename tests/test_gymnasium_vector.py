@@ -57,6 +57,7 @@ def test_spaces_and_data_pass_gymnasiums_checks():
         assert rewards.shape == terminations.shape == truncations.shape == (NUM_ENVS,)
         assert terminations.dtype == truncations.dtype == np.bool_
         assert set(infos) <= {"reward_survive", "_reward_survive"}  # Gymnasium's info name
+        assert obs.flags.writeable and rewards.flags.writeable and terminations.flags.writeable
     with pytest.raises(ValueError, match="actions of shape"):
         vector.step(np.zeros((NUM_ENVS + 1, 1)))
 
