@@ -13,7 +13,7 @@ import re
 import sys
 from typing import NoReturn
 
-from sac_jax.validation import INT32_MAX, ConfigError
+from sac_jax.errors import INT32_MAX, ConfigError
 
 
 def fail(message: str, status: int = 2) -> NoReturn:

@@ -11,14 +11,8 @@ import envs
 from sac_jax import study
 from sac_jax.agent import MATMUL_PRECISIONS, OPTIMIZERS
 from sac_jax.config import TrainConfig, make_schedule
+from sac_jax.errors import INT32_MAX, ConfigError
 from sac_jax.networks import ACTIVATIONS, INITS
-
-# Step counters, sizes and indices on the device are int32; so is every count they are compared with.
-INT32_MAX = 2**31 - 1
-
-
-class ConfigError(ValueError):
-    """A user-facing configuration mistake; its message is one line."""
 
 
 def _positive_int(name: str, value: int) -> None:

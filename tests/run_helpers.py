@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import glob
+import json
 import os
 import struct
 
@@ -88,3 +89,65 @@ def _records(path: str, message_type):
             break  # a record cut off by a kill
         yield message_type.FromString(payload)
         offset += 12 + length + 4
+
+
+def inverted_pendulum_config(output_dir: str):
+    """A short run of the MJX InvertedPendulum: 2,000 env steps, a checkpoint at the end. Its
+    evaluation steps inside the training chunks (fused_eval), so the run compiles two MJX programs,
+    not four (still 1 to 4 minutes on a shared 2-core CPU); it normalises observations, so that
+    an exported policy carries a normaliser."""
+    from sac_jax.config import SACConfig
+
+    sac = SACConfig(hidden_sizes=(32, 32), batch_size=64, normalize_observations=True)
+    return dataclasses.replace(
+        preset("inverted_pendulum"),
+        output_dir=str(output_dir),
+        total_steps=2000,
+        num_envs=4,
+        updates_per_step=1,
+        start_steps=500,
+        learning_starts=500,
+        eval_every=1000,
+        checkpoint_every=2000,
+        eval_episodes=2,
+        episode_length=200,
+        buffer_size=4000,
+        fused_eval=True,
+        sac=sac,
+    )
+
+
+def untrained_run(run_dir, config, env_steps: int = 1000) -> None:
+    """A run directory as `sac_jax.run` writes it (config.json, one checkpoint at `env_steps`)
+    without compiling or running the training loop, for the tests of the commands that read a run's
+    policy: the agents' initial parameters and a normaliser fed 256 random observations of
+    per-dimension scales 0.1 to 2. The rest of the loop's state is a placeholder (tracing the MJX
+    reset for its true shapes costs half a minute on a CPU), so the run cannot be resumed."""
+    import jax.numpy as jnp
+
+    import envs
+    from sac_jax import make_agent, normalizer
+    from sac_jax.carry import Carry
+    from sac_jax.checkpoint import CheckpointStore
+    from sac_jax.config import to_dict
+    from sac_jax.loop import agent_keys, wrap_for_training
+
+    env = envs.make(config.env)
+    obs_size = wrap_for_training(env, config).observation_size
+    agent = make_agent(config.sac, obs_size, env.action_size)
+    keys = agent_keys(config)
+    agents = jax.jit(jax.vmap(agent.init))(keys)
+    scales = jnp.linspace(0.1, 2.0, obs_size)
+    obs = 0.3 + scales * jax.random.normal(jax.random.PRNGKey(1), (256, obs_size))
+    stats = jax.jit(jax.vmap(lambda s: normalizer.update(s, obs)))(agents.obs_stats)
+    placeholder = jnp.zeros((config.num_agents,), jnp.int32)
+    carry = Carry(agents._replace(obs_stats=stats), placeholder, placeholder, keys, placeholder)
+    os.makedirs(run_dir)
+    with open(os.path.join(run_dir, "config.json"), "w") as f:
+        json.dump(to_dict(config), f, indent=2)
+    store = CheckpointStore(str(run_dir))
+    try:
+        record = dict(config=to_dict(config), chunk=0, env_steps=env_steps, wall_time=0.0, rows=[])
+        store.save(env_steps, carry, record)
+    finally:
+        store.close()
