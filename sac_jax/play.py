@@ -96,8 +96,8 @@ def main(argv: list[str] | None = None) -> None:
             render.check_html(envs.make(env_name))
         path = args.video or os.path.join(args.run_dir, "videos", f"{policy.env_steps}-seed{policy.seed}.mp4")
         if video:
-            render.check_context(render.scene(envs.make(env_name))[0])  # fails early: no model, no GL
             check_output_file("--video", path, make_dirs=True)
+            render.check_context(render.scene(envs.make(env_name))[0])  # fails early: no model, no GL
         _check_episodes_fit(envs.make(env_name), args.episodes)
         result = run_episodes(policy, args.episodes, jax.random.PRNGKey(args.key), video, bool(args.html))
         print(
