@@ -30,24 +30,12 @@ import jax
 import jax.numpy as jnp
 import orbax.checkpoint as ocp
 
-from sac_jax.validation import ConfigError
+from sac_jax.errors import CheckpointError, ConfigError, UnreadableCheckpoint  # noqa: F401 (re-exported)
 
 FORMAT_VERSION = 2  # 2: the agent state is its own item
 DIRNAME = "checkpoints"
 # What orbax names the directory of a write until it is complete.
 _UNFINISHED = ".orbax-checkpoint-tmp"
-
-
-class CheckpointError(ConfigError):
-    """A checkpoint that is missing, unreadable or does not fit the run; the message is one line."""
-
-
-class UnreadableCheckpoint(CheckpointError):
-    """A checkpoint whose files do not read back (damaged or cut short)."""
-
-    def __init__(self, path: str, reason: str):
-        super().__init__(f"checkpoint {path} is unreadable ({reason})")
-        self.path, self.reason = path, reason
 
 
 def _specs(tree) -> list[dict]:

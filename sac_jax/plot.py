@@ -10,8 +10,8 @@ from __future__ import annotations
 import os
 
 from sac_jax.cli import Parser, check_output_file, fail
+from sac_jax.errors import ConfigError
 from sac_jax.plotting import CurveError, plot_curves, read_curve
-from sac_jax.validation import ConfigError
 
 
 def _parser() -> Parser:

@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from sac_jax.validation import ConfigError
+from sac_jax.errors import ConfigError
 
 
 def scene(env) -> tuple[object, Callable]:
