@@ -1,6 +1,6 @@
-"""The errors of a user's mistake, importable without JAX's or MuJoCo's start-up, so that the
-command-line tools, checkpointing, rendering and plotting need not import the agent or the
-environments to raise or catch them."""
+"""The errors of a user's mistake, in a module that imports nothing, so that the command-line
+tools, checkpointing, rendering and plotting need not import validation, the agent or the
+environments (MuJoCo) to raise or catch them."""
 
 
 class ConfigError(ValueError):
