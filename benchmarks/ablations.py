@@ -54,17 +54,14 @@ import sys
 import time
 
 import numpy as np
+from rich.console import Console
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from rich.console import Console  # noqa: E402
-from throughput import commit, device_name  # noqa: E402
-
-import envs  # noqa: E402
-from sac_jax import compile_cache, presets, run  # noqa: E402
-from sac_jax.config import TrainConfig, to_dict  # noqa: E402
-from sac_jax.plotting import plot_curves, read_curve  # noqa: E402
-from sac_jax.validation import ConfigError, validate  # noqa: E402
+import envs
+from benchmarks.throughput import commit, device_name
+from sac_jax import compile_cache, presets, run
+from sac_jax.config import TrainConfig, to_dict
+from sac_jax.plotting import plot_curves, read_curve
+from sac_jax.validation import ConfigError, validate
 
 VARIANT_FILE = "variant.json"  # written last in a variant's directory: the variant finished
 # Studies whose variants differ only in a field that one program can vary per agent.

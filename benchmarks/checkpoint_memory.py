@@ -31,9 +31,8 @@ import tempfile
 import time
 from typing import Any, NamedTuple
 
-import child_rows  # benchmarks/, beside this script
+from benchmarks import child_rows
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ROW_PREFIX = "CKPT_ROW "
 FLOATS_PER_TRANSITION = 64  # Brax's Ant: observation and next observation (27 each), action (8), reward, done
 AGENT_LEAVES = 100
@@ -80,7 +79,6 @@ def make_carry(rows: int) -> SoakCarry:
 
 def run_child(args) -> None:
     variant = VARIANTS[args.variant]
-    sys.path.insert(0, ROOT)
     from sac_jax.host_memory import limit_malloc_arenas, release_free_memory
     from sac_jax.resources import host_rss_bytes
 
@@ -130,11 +128,11 @@ def run_child(args) -> None:
 
 
 def run_variant(name: str, args) -> tuple[dict | None, str]:
-    command = [sys.executable, os.path.abspath(__file__), "--child", "--variant", name]
+    command = [sys.executable, "-m", "benchmarks.checkpoint_memory", "--child", "--variant", name]
     command += ["--rows", str(args.rows), "--saves", str(args.saves)]
     env = {k: v for k, v in os.environ.items() if k != "MALLOC_ARENA_MAX"}
     env.update(VARIANTS[name].env)
-    rows, error = child_rows.run(command, env, args.timeout, ROW_PREFIX)
+    rows, error = child_rows.run(command, child_rows.package_env(env), args.timeout, ROW_PREFIX)
     return (None, error) if error else (rows[-1], "")
 
 
@@ -170,8 +168,7 @@ def main() -> None:
     if args.quick:
         args.rows, args.saves = 20_000, 3
 
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from throughput import commit, write_rows
+    from benchmarks.throughput import commit, write_rows
 
     rows, errors = [], {}
     for name in args.variants:

@@ -7,12 +7,22 @@ The child prints each result as one line, `prefix` followed by JSON; `run` colle
 from __future__ import annotations
 
 import json
+import os
 import subprocess
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def emit(prefix: str, row: dict) -> None:
     """The child's side: one result row on stdout, flushed so a later hang does not lose it."""
     print(prefix + json.dumps(row), flush=True)
+
+
+def package_env(env: dict) -> dict:
+    """`env` with the repository root first on PYTHONPATH, so that a child started as
+    `python -m benchmarks.<script>` imports this tree's packages from any working directory."""
+    path = env.get("PYTHONPATH")
+    return dict(env, PYTHONPATH=ROOT + (os.pathsep + path if path else ""))
 
 
 def run(command: list[str], env: dict, timeout_s: float, prefix: str) -> tuple[list[dict], str]:

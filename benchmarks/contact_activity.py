@@ -19,19 +19,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 
 import jax
 import mujoco
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
-from throughput import commit, device_name  # noqa: E402
-
-import envs  # noqa: E402
-from envs import wrappers  # noqa: E402
+import envs
+from benchmarks.throughput import commit, device_name
+from envs import wrappers
 
 
 def rollout(env, policy, batch: int, steps: int, key):

@@ -19,20 +19,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 
 import jax
 import numpy as np
 from mujoco import mjx
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
-from solver_options import step_seconds  # noqa: E402
-from throughput import commit, device_name  # noqa: E402
-
-import envs  # noqa: E402
-from envs import wrappers  # noqa: E402
+import envs
+from benchmarks.solver_options import step_seconds
+from benchmarks.throughput import commit, device_name
+from envs import wrappers
 
 
 def action_fn(env, policy):

@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, NamedTuple
@@ -36,10 +35,8 @@ from typing import Any, NamedTuple
 import jax
 from mujoco import mjx
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-import envs  # noqa: E402
-from envs import wrappers  # noqa: E402
+import envs
+from envs import wrappers
 
 TASKS = [
     "ant",

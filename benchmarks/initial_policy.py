@@ -14,18 +14,15 @@ not normalised (the report's algorithm, `--base report`, does not normalise them
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 
 import jax
 import jax.numpy as jnp
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-import envs  # noqa: E402
-from sac_jax.agent import make_agent  # noqa: E402
-from sac_jax.config import SACConfig  # noqa: E402
-from sac_jax.networks import INITS  # noqa: E402
+import envs
+from sac_jax.agent import make_agent
+from sac_jax.config import SACConfig
+from sac_jax.networks import INITS
 
 ACTIVATIONS = ("relu", "selu")
 SATURATED = 0.99  # |tanh(loc)| above this: the component's gradient through tanh is below 2%

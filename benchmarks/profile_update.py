@@ -20,19 +20,14 @@ import glob
 import gzip
 import json
 import os
-import sys
 import tempfile
 import time
 
 import jax
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
-from throughput import commit, device_name, write_rows  # noqa: E402
-from update_floor import scanned_updates  # noqa: E402
-
-from sac_jax.config import SACConfig  # noqa: E402
+from benchmarks.throughput import commit, device_name, write_rows
+from benchmarks.update_floor import scanned_updates
+from sac_jax.config import SACConfig
 
 
 def device_lines(trace: dict | list) -> dict[str, list[dict]]:

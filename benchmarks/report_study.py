@@ -33,16 +33,14 @@ import os
 import shutil
 import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from rich.console import Console
 
-from rich.console import Console  # noqa: E402
-from throughput import commit, device_name  # noqa: E402
-
-from sac_jax import compile_cache, presets, run  # noqa: E402
-from sac_jax.config import TrainConfig  # noqa: E402
-from sac_jax.plotting import plot_curves, read_curve  # noqa: E402
-from sac_jax.saved_config import load_config  # noqa: E402
-from sac_jax.validation import ConfigError, validate  # noqa: E402
+from benchmarks.throughput import commit, device_name
+from sac_jax import compile_cache, presets, run
+from sac_jax.config import TrainConfig
+from sac_jax.plotting import plot_curves, read_curve
+from sac_jax.saved_config import load_config
+from sac_jax.validation import ConfigError, validate
 
 BASELINE = "base"
 

@@ -30,15 +30,11 @@ import sys
 
 import jax
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
-from throughput import BRAX_SETTING, commit, device_name, ours_config, time_chunks, write_rows  # noqa: E402
-
-import envs  # noqa: E402
-from sac_jax.config import TrainConfig  # noqa: E402
-from sac_jax.loop import make_trainer  # noqa: E402
-from sac_jax.validation import ConfigError, validate  # noqa: E402
+import envs
+from benchmarks.throughput import BRAX_SETTING, commit, device_name, ours_config, time_chunks, write_rows
+from sac_jax.config import TrainConfig
+from sac_jax.loop import make_trainer
+from sac_jax.validation import ConfigError, validate
 
 # Per device, for the weak mode; the strong mode multiplies it by the largest count.
 PER_DEVICE = dict(BRAX_SETTING, chunk_steps=200)

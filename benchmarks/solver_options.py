@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 
 import jax
@@ -30,14 +29,10 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
-from env_throughput import with_options  # noqa: E402
-from throughput import commit, device_name  # noqa: E402
-
-import envs  # noqa: E402
-from envs.mjx_env import MjxEnv, gymnasium_asset  # noqa: E402
+import envs
+from benchmarks.env_throughput import with_options
+from benchmarks.throughput import commit, device_name
+from envs.mjx_env import MjxEnv, gymnasium_asset
 
 
 def xml_limits(task: str) -> tuple[int, int]:

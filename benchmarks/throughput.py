@@ -22,19 +22,15 @@ import json
 import os
 import platform
 import subprocess
-import sys
 import time
 
 import jax
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
-import envs  # noqa: E402
-from sac_jax.agent import make_agent  # noqa: E402
-from sac_jax.config import SACConfig, TrainConfig  # noqa: E402
-from sac_jax.loop import make_trainer, seed_keys  # noqa: E402
-from sac_jax.replay import random_transitions  # noqa: E402
+import envs
+from sac_jax.agent import make_agent
+from sac_jax.config import SACConfig, TrainConfig
+from sac_jax.loop import make_trainer, seed_keys
+from sac_jax.replay import random_transitions
 
 # Brax's published SAC hopper setting (its training notebook), applied to Ant.
 BRAX_SETTING = dict(
@@ -220,7 +216,7 @@ def main() -> None:
             rows.append(bench_ours(args.guard_env, setting, args.chunks, check_finite=check_finite))
             print(json.dumps(rows[-1]), flush=True)
     if not args.skip_brax:
-        from brax_baseline import run_brax_sac
+        from benchmarks.brax_baseline import run_brax_sac
 
         brax_env = args.env.removeprefix("brax-")
         brax_args = {k: v for k, v in setting.items() if k != "chunk_steps"}

@@ -28,12 +28,9 @@ import sys
 import time
 
 import jax
+from rich.console import Console
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from rich.console import Console  # noqa: E402
-
-from sac_jax import presets, run  # noqa: E402
+from sac_jax import presets, run
 
 
 def first_reaching(progress_csv: str, target: float) -> dict[int, dict]:

@@ -23,20 +23,15 @@ import dataclasses
 import gzip
 import os
 import re
-import sys
 import time
 
 import jax
 import jax.numpy as jnp
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
-from throughput import commit, device_name, write_rows  # noqa: E402
-
-from sac_jax.agent import make_agent  # noqa: E402
-from sac_jax.config import SACConfig  # noqa: E402
-from sac_jax.replay import random_transitions  # noqa: E402
+from benchmarks.throughput import commit, device_name, write_rows
+from sac_jax.agent import make_agent
+from sac_jax.config import SACConfig
+from sac_jax.replay import random_transitions
 
 # HLO instructions that do not launch a kernel of their own.
 FREE_OPCODES = {

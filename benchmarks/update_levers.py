@@ -33,9 +33,8 @@ import sys
 import time
 from typing import NamedTuple
 
-import child_rows  # benchmarks/, beside this script
+from benchmarks import child_rows
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 COMMAND_BUFFERS = "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN"
 
 
@@ -85,10 +84,7 @@ def child_env(overrides: dict) -> dict:
 
 def measure(batch_size: int, seeds: int, updates: int, variant: Variant) -> dict:
     """Microseconds per update (of all seeds at once) of a compiled scan over `updates` updates."""
-    sys.path.insert(0, ROOT)
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from update_floor import median_time, scanned_updates
-
+    from benchmarks.update_floor import median_time, scanned_updates
     from sac_jax.config import SACConfig
 
     start = time.perf_counter()
@@ -121,9 +117,10 @@ def run_variant(name: str, updates: int, timeout_s: int, shapes) -> tuple[list[d
     """The variant's rows, and an error line where its process failed (rows measured before the
     failure are kept)."""
     variant = VARIANTS[name]
-    command = [sys.executable, os.path.abspath(__file__), "--child", "--updates", str(updates)]
+    command = [sys.executable, "-m", "benchmarks.update_levers", "--child", "--updates", str(updates)]
     command += ["--variant", name, "--shapes", *(f"{b}x{n}" for b, n in shapes)]
-    rows, error = child_rows.run(command, child_env(variant.env), timeout_s, ROW_PREFIX)
+    env = child_rows.package_env(child_env(variant.env))
+    rows, error = child_rows.run(command, env, timeout_s, ROW_PREFIX)
     return [dict(variant=name, unroll=variant.unroll, **variant.sac, **row) for row in rows], error
 
 
@@ -152,8 +149,7 @@ def main() -> None:
         return
     updates = 10 if args.quick else args.updates
 
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from throughput import commit, write_rows
+    from benchmarks.throughput import commit, write_rows
 
     rows, errors = [], {}
     for name in args.variants:

@@ -18,19 +18,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 
 import jax
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
-from ablations import STUDIES, variant_config  # noqa: E402
-from throughput import commit, device_name, write_rows  # noqa: E402
-from update_floor import median_time, scanned_updates  # noqa: E402
-
-import envs  # noqa: E402
-from sac_jax import presets  # noqa: E402
+import envs
+from benchmarks.ablations import STUDIES, variant_config
+from benchmarks.throughput import commit, device_name, write_rows
+from benchmarks.update_floor import median_time, scanned_updates
+from sac_jax import presets
 
 NETWORK_STUDIES = ("hidden_size", "activation", "optimizer")
 
