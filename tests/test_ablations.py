@@ -7,13 +7,9 @@ import subprocess
 import sys
 
 import pytest
-from run_helpers import ROOT, progress_rows  # noqa: E402
+from run_helpers import ROOT, progress_rows
 
-from sac_jax import presets
-from sac_jax.validation import validate
-
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
-from ablations import (
+from benchmarks.ablations import (
     STUDIES,
     collect,
     markdown_table,
@@ -21,7 +17,9 @@ from ablations import (
     replaced_override,
     summarise,
     variant_config,
-)  # noqa: E402
+)
+from sac_jax import presets
+from sac_jax.validation import validate
 
 
 @pytest.mark.parametrize("study", sorted(STUDIES))

@@ -3,9 +3,7 @@
 import os
 import sys
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
-
-import child_rows  # noqa: E402
+from benchmarks import child_rows
 
 PRINT_ROW = "import json; print('ROW ' + json.dumps({'x': 1}), flush=True)"
 

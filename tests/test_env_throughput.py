@@ -1,12 +1,8 @@
 """benchmarks/env_throughput.py gathers the rows of several invocations in one file per card."""
 
 import json
-import os
-import sys
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
-
-from env_throughput import merge_rows  # noqa: E402
+from benchmarks.env_throughput import merge_rows
 
 
 def row(task, batch, rate, **options):

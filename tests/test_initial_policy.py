@@ -1,13 +1,9 @@
 """benchmarks/initial_policy.py: the untrained policy's outputs per activation and initialisation."""
 
-import os
-import sys
 
 import jax.numpy as jnp
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
-
-from initial_policy import policy_statistics, rows  # noqa: E402
+from benchmarks.initial_policy import policy_statistics, rows
 
 
 def test_statistics_of_known_outputs():

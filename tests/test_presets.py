@@ -1,12 +1,8 @@
 """Presets: each environment's default, and the 'classic' and 'fast' settings on top of it."""
 
-import os
-import sys
 
 from sac_jax import presets
 from sac_jax.validation import validate
-
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
 
 
 def test_settings_apply_on_top_of_the_environment_preset():
@@ -37,7 +33,7 @@ def test_the_mjx_locomotion_presets_fuse_evaluation_into_training_and_the_cheap_
 
 
 def test_time_to_return_reads_the_first_row_at_the_target(tmp_path):
-    from time_to_return import final_returns, first_reaching
+    from benchmarks.time_to_return import final_returns, first_reaching
 
     progress = tmp_path / "progress.csv"
     progress.write_text(

@@ -1,13 +1,9 @@
 """benchmarks/profile_update.py reads a profiler trace: device kernels only, overlaps counted once."""
 
-import os
-import sys
 
 import pytest
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
-
-from profile_update import busy_us, by_kernel, device_lines, kernel_events, summarize  # noqa: E402
+from benchmarks.profile_update import busy_us, by_kernel, device_lines, kernel_events, summarize
 
 
 def process(pid, name):

@@ -3,14 +3,11 @@
 import csv
 import json
 import os
-import sys
 
+from benchmarks import report_study
 from sac_jax import study
 from sac_jax.config import to_dict
 from sac_jax.validation import validate
-
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
-import report_study  # noqa: E402
 
 
 def test_the_study_is_the_reports_eight_variants_on_its_baseline(tmp_path):

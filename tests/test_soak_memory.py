@@ -1,11 +1,8 @@
 """benchmarks/soak_memory.py: memory growth after a run's first row, from its system.csv."""
 
-import os
-import sys
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
 
-from soak_memory import first_row_after_the_first_checkpoint, growth, read_rows  # noqa: E402
+from benchmarks.soak_memory import first_row_after_the_first_checkpoint, growth, read_rows
 
 
 def test_growth_is_counted_from_the_second_row_and_a_blank_is_unmeasured(tmp_path):

@@ -8,10 +8,9 @@ import sys
 
 import pytest
 
-BENCHMARKS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
-sys.path.insert(0, BENCHMARKS)
+from benchmarks.update_levers import VARIANTS, child_env, parse_shape
 
-from update_levers import VARIANTS, child_env, parse_shape  # noqa: E402
+BENCHMARKS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
 
 
 def test_a_variants_xla_flag_comes_after_the_callers_so_that_it_wins(monkeypatch):
