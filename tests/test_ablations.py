@@ -75,7 +75,8 @@ def _ablations(*args, out, study="optimizer"):
     flags = ["--study", study, "--env", "pendulum", "--base", "pendulum", "--steps", "400"]
     flags += ["--seeds", "1", "--eval-every", "200", "--out", str(out), *args]
     flags += ["--", "--learning-starts", "100", "--start-steps", "100", "--eval-episodes", "1"]
-    env = dict(os.environ, SAC_JAX_CACHE_DIR=str(out / "xla"))
+    # Run by path, the script finds the benchmarks package (and this tree's sac_jax) through PYTHONPATH.
+    env = dict(os.environ, SAC_JAX_CACHE_DIR=str(out / "xla"), PYTHONPATH=ROOT)
     script = os.path.join(ROOT, "benchmarks", "ablations.py")
     return subprocess.run([sys.executable, script, *flags], capture_output=True, text=True, env=env)
 
@@ -155,7 +156,8 @@ def test_an_unfinished_shared_program_is_never_overwritten(tmp_path):
 def test_variant_cost_times_each_network_variant(tmp_path):
     script = os.path.join(ROOT, "benchmarks", "variant_cost.py")
     flags = ["--env", "pendulum", "--studies", "optimizer", "--updates", "3", "--out", str(tmp_path)]
-    done = subprocess.run([sys.executable, script, *flags], capture_output=True, text=True)
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    done = subprocess.run([sys.executable, script, *flags], capture_output=True, text=True, env=env)
     assert done.returncode == 0, done.stderr[-2000:]
     (path,) = tmp_path.glob("variant_cost-pendulum-*.json")
     result = json.loads(path.read_text())

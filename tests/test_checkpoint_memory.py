@@ -8,6 +8,8 @@ import sys
 from benchmarks.checkpoint_memory import summary
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# Run by path, the script finds the benchmarks package (and this tree's sac_jax) through PYTHONPATH.
+ENV = dict(os.environ, PYTHONPATH=ROOT)
 
 
 def test_the_first_save_step_is_apart_from_the_change_and_spread_after_it():
@@ -22,6 +24,7 @@ def test_a_quick_run_saves_real_checkpoints_and_writes_its_rows(tmp_path):
     done = subprocess.run(
         [sys.executable, script, "--quick", "--variants", "library", "device-get", "--out", str(tmp_path)],
         cwd=ROOT,
+        env=ENV,
         capture_output=True,
         text=True,
         timeout=300,
@@ -39,6 +42,6 @@ def test_a_quick_run_saves_real_checkpoints_and_writes_its_rows(tmp_path):
 
 def test_bad_sizes_are_refused_in_one_line():
     script = os.path.join(ROOT, "benchmarks", "checkpoint_memory.py")
-    done = subprocess.run([sys.executable, script, "--saves", "1"], capture_output=True, text=True)
+    done = subprocess.run([sys.executable, script, "--saves", "1"], capture_output=True, text=True, env=ENV)
     assert done.returncode == 2
     assert "--saves 2 or more" in done.stderr and "Traceback" not in done.stderr

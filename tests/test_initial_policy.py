@@ -1,6 +1,5 @@
 """benchmarks/initial_policy.py: the untrained policy's outputs per activation and initialisation."""
 
-
 import jax.numpy as jnp
 
 from benchmarks.initial_policy import policy_statistics, rows

@@ -1,6 +1,5 @@
 """Presets: each environment's default, and the 'classic' and 'fast' settings on top of it."""
 
-
 from sac_jax import presets
 from sac_jax.validation import validate
 

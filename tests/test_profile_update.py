@@ -1,6 +1,5 @@
 """benchmarks/profile_update.py reads a profiler trace: device kernels only, overlaps counted once."""
 
-
 import pytest
 
 from benchmarks.profile_update import busy_us, by_kernel, device_lines, kernel_events, summarize

@@ -12,7 +12,12 @@ SCRIPT = os.path.join(runs.ROOT, "benchmarks", "scaling.py")
 
 
 def scaling(*args: str, devices: int = 2, timeout: int = 300) -> subprocess.CompletedProcess:
-    env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
+    # Run by path, the script finds the benchmarks package (and this tree's sac_jax) through PYTHONPATH.
+    env = {
+        **os.environ,
+        "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}",
+        "PYTHONPATH": runs.ROOT,
+    }
     return subprocess.run(
         [sys.executable, SCRIPT, *args], capture_output=True, text=True, env=env, timeout=timeout
     )

@@ -1,7 +1,5 @@
 """benchmarks/soak_memory.py: memory growth after a run's first row, from its system.csv."""
 
-
-
 from benchmarks.soak_memory import first_row_after_the_first_checkpoint, growth, read_rows
 
 

@@ -10,7 +10,10 @@ import pytest
 
 from benchmarks.update_levers import VARIANTS, child_env, parse_shape
 
-BENCHMARKS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BENCHMARKS = os.path.join(ROOT, "benchmarks")
+# Run by path, the script finds the benchmarks package (and this tree's sac_jax) through PYTHONPATH.
+ENV = dict(os.environ, PYTHONPATH=ROOT)
 
 
 def test_a_variants_xla_flag_comes_after_the_callers_so_that_it_wins(monkeypatch):
@@ -40,6 +43,7 @@ def test_a_quick_run_measures_only_the_shapes_asked_for(tmp_path):
         capture_output=True,
         text=True,
         timeout=600,
+        env=ENV,
     )
     assert done.returncode == 0, done.stderr[-2000:]
     (path,) = tmp_path.glob("update_levers-*.json")
