@@ -8,10 +8,12 @@ import sys
 
 import pytest
 
-BENCHMARKS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
-sys.path.insert(0, BENCHMARKS)
+from benchmarks.update_levers import VARIANTS, child_env, parse_shape
 
-from update_levers import VARIANTS, child_env, parse_shape  # noqa: E402
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BENCHMARKS = os.path.join(ROOT, "benchmarks")
+# Run by path, the script finds the benchmarks package (and this tree's sac_jax) through PYTHONPATH.
+ENV = dict(os.environ, PYTHONPATH=ROOT)
 
 
 def test_a_variants_xla_flag_comes_after_the_callers_so_that_it_wins(monkeypatch):
@@ -41,6 +43,7 @@ def test_a_quick_run_measures_only_the_shapes_asked_for(tmp_path):
         capture_output=True,
         text=True,
         timeout=600,
+        env=ENV,
     )
     assert done.returncode == 0, done.stderr[-2000:]
     (path,) = tmp_path.glob("update_levers-*.json")
