@@ -153,8 +153,9 @@ def replaced_override(
     return None
 
 
-def summarise(label: str, run_dir: str, wall_s: float) -> dict:
-    steps, returns = read_curve(os.path.join(run_dir, "progress.csv"))  # returns (seeds, evals)
+def curve_summary(label: str, progress_csv: str) -> dict:
+    """Final (mean, min, max over seeds) and best mean return of one variant's progress rows."""
+    steps, returns = read_curve(progress_csv)  # returns (seeds, evals)
     final = returns[:, -1]
     return dict(
         label=label,
@@ -164,8 +165,11 @@ def summarise(label: str, run_dir: str, wall_s: float) -> dict:
         final_max=float(final.max()),
         best_mean=float(returns.mean(axis=0).max()),
         seeds=int(returns.shape[0]),
-        wall_s=round(wall_s, 1),
     )
+
+
+def summarise(label: str, run_dir: str, wall_s: float) -> dict:
+    return dict(curve_summary(label, os.path.join(run_dir, "progress.csv")), wall_s=round(wall_s, 1))
 
 
 def markdown_table(rows: list[dict]) -> str:

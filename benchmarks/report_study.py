@@ -35,10 +35,11 @@ import sys
 
 from rich.console import Console
 
+from benchmarks.ablations import curve_summary
 from benchmarks.throughput import commit, device_name
 from sac_jax import compile_cache, presets, run
 from sac_jax.config import TrainConfig
-from sac_jax.plotting import plot_curves, read_curve
+from sac_jax.plotting import plot_curves
 from sac_jax.saved_config import load_config
 from sac_jax.validation import ConfigError, validate
 
@@ -118,20 +119,6 @@ def split_by_variant(program_dir: str, out_dir: str, labels: dict[str, str]) -> 
     return paths
 
 
-def summarise(label: str, progress_csv: str) -> dict:
-    steps, returns = read_curve(progress_csv)  # returns (seeds, evals)
-    final = returns[:, -1]
-    return dict(
-        label=label,
-        env_steps=int(steps[-1]),
-        final_mean=float(final.mean()),
-        final_min=float(final.min()),
-        final_max=float(final.max()),
-        best_mean=float(returns.mean(axis=0).max()),
-        seeds=int(returns.shape[0]),
-    )
-
-
 def program_wall_s(program_dir: str) -> float:
     """The program's training time over all its calls: the last progress row's wall time (a resumed
     run's clock continues from its checkpoint's)."""
@@ -167,7 +154,7 @@ def collect(study_dir: str, env: str, program_dir: str) -> str:
         figure = os.path.join(study_dir, f"{env}-{study}")
         curves = [(labels[i], paths[specs[i]]) for i in members]
         plot_curves(curves, [figure + ".png", figure + ".svg"], title=f"{env}: {study.replace('_', ' ')}")
-    rows = [summarise(labels[i], paths[specs[i]]) for i in range(len(specs))]
+    rows = [curve_summary(labels[i], paths[specs[i]]) for i in range(len(specs))]
     with open(os.path.join(program_dir, "study.json")) as f:
         record = json.load(f)
     wall_s = program_wall_s(program_dir)

@@ -74,6 +74,32 @@ def preset(env: str) -> TrainConfig:
     return dataclasses.replace(TrainConfig(), env=env, sac=sac, **overrides)
 
 
+# The report's implementation (a Spinning Up fork): the original SAC with a value network, fixed
+# alpha 0.2, Polyak 0.995, learning rate 3e-4, batch 256, 10,000 uniform-random start steps, an L2
+# penalty of 1e-3 on the policy's mean and log-std, its code's initialisation ('report',
+# sac_jax/networks.py), one env and one update per step.
+_REPORT = dict(
+    num_envs=1,
+    updates_per_step=1,
+    total_steps=1_000_000,
+    start_steps=10_000,
+    learning_starts=1_000,
+    eval_every=5_000,
+    buffer_size=1_000_000,
+    sac=dict(
+        algorithm="value",
+        autotune_alpha=False,
+        alpha=0.2,
+        tau=0.005,
+        actor_lr=3e-4,
+        critic_lr=3e-4,
+        batch_size=256,
+        policy_l2=1e-3,
+        hidden_sizes=(256, 256),
+        init="report",
+    ),
+)
+
 # Setting presets, applied on top of an environment's own preset by `named(setting, env)`.
 SETTINGS: dict[str, dict] = {
     # SAC as published: one environment, one update of batch 256 per env step, 1M steps.
@@ -117,56 +143,11 @@ SETTINGS: dict[str, dict] = {
             hidden_sizes=(512, 512), batch_size=4096, critic_layer_norm=True, normalize_observations=True
         ),
     ),
-    # The report's implementation (a Spinning Up fork): the original SAC with a value network, fixed
-    # alpha 0.2, Polyak 0.995, learning rate 3e-4, batch 256, 10,000 uniform-random start steps,
-    # an L2 penalty of 1e-3 on the policy's mean and log-std, its code's initialisation ('report',
-    # sac_jax/networks.py), one env and one update per step.
-    "report": dict(
-        num_envs=1,
-        updates_per_step=1,
-        total_steps=1_000_000,
-        start_steps=10_000,
-        learning_starts=1_000,
-        eval_every=5_000,
-        buffer_size=1_000_000,
-        sac=dict(
-            algorithm="value",
-            autotune_alpha=False,
-            alpha=0.2,
-            tau=0.005,
-            actor_lr=3e-4,
-            critic_lr=3e-4,
-            batch_size=256,
-            policy_l2=1e-3,
-            hidden_sizes=(256, 256),
-            init="report",
-        ),
-    ),
+    "report": _REPORT,
     # The report's implementation at its ratio of one update per env step, with 128 envs: 128
     # updates of batch 256 after each batched step, evaluations inside the training steps. The
     # schedule of the report's whole study as one program (benchmarks/report_study.py).
-    "report-parallel": dict(
-        num_envs=128,
-        updates_per_step=128,
-        total_steps=1_000_000,
-        start_steps=10_000,
-        learning_starts=1_000,
-        eval_every=50_000,
-        fused_eval=True,
-        buffer_size=1_000_000,
-        sac=dict(
-            algorithm="value",
-            autotune_alpha=False,
-            alpha=0.2,
-            tau=0.005,
-            actor_lr=3e-4,
-            critic_lr=3e-4,
-            batch_size=256,
-            policy_l2=1e-3,
-            hidden_sizes=(256, 256),
-            init="report",
-        ),
-    ),
+    "report-parallel": dict(_REPORT, num_envs=128, updates_per_step=128, eval_every=50_000, fused_eval=True),
 }
 
 
