@@ -51,6 +51,9 @@ def device_name() -> str:
 
 
 def commit() -> str:
+    """The checkout's short commit; SAC_JAX_COMMIT names it where the copy has no .git."""
+    if os.environ.get("SAC_JAX_COMMIT"):
+        return os.environ["SAC_JAX_COMMIT"]
     try:
         return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True).strip()
     except (OSError, subprocess.CalledProcessError):
