@@ -20,9 +20,9 @@ import jax
 import jax.numpy as jnp
 
 import envs
-from sac_jax.agent import make_agent
 from sac_jax.config import SACConfig
-from sac_jax.networks import INITS
+from sac_jax.core.agent import make_agent
+from sac_jax.core.networks import INITS
 
 ACTIVATIONS = ("relu", "selu")
 SATURATED = 0.99  # |tanh(loc)| above this: the component's gradient through tanh is below 2%

@@ -27,10 +27,10 @@ import time
 import jax
 
 import envs
-from sac_jax.agent import make_agent
 from sac_jax.config import SACConfig, TrainConfig
+from sac_jax.core.agent import make_agent
+from sac_jax.core.replay import random_transitions
 from sac_jax.loop import make_trainer, seed_keys
-from sac_jax.replay import random_transitions
 
 # Brax's published SAC hopper setting (its training notebook), applied to Ant.
 BRAX_SETTING = dict(
@@ -223,9 +223,7 @@ def main() -> None:
 
         brax_env = args.env.removeprefix("brax-")
         brax_args = {k: v for k, v in setting.items() if k != "chunk_steps"}
-        result = run_brax_sac(
-            brax_env, num_timesteps=args.brax_steps, num_evals=args.brax_evals, **brax_args
-        )
+        result = run_brax_sac(brax_env, num_timesteps=args.brax_steps, num_evals=args.brax_evals, **brax_args)
         rows.append(dict(impl="brax", **result))
         print(json.dumps(rows[-1]), flush=True)
     rows.append(bench_update(**update_kwargs))
@@ -270,6 +268,7 @@ def main() -> None:
                 f"ours / brax between callbacks (its evaluations included): "
                 f"{ours / brax['env_steps_per_s']:.2f}x"
             )
+
 
 if __name__ == "__main__":
     main()

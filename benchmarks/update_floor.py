@@ -29,9 +29,9 @@ import jax
 import jax.numpy as jnp
 
 from benchmarks.throughput import commit, device_name, write_rows
-from sac_jax.agent import make_agent
 from sac_jax.config import SACConfig
-from sac_jax.replay import random_transitions
+from sac_jax.core.agent import make_agent
+from sac_jax.core.replay import random_transitions
 
 # HLO instructions that do not launch a kernel of their own.
 FREE_OPCODES = {

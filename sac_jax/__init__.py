@@ -4,9 +4,9 @@ The pure update is the core: `make_update(config, obs_size, action_size)` return
 `update(state, batch, key) -> (state, metrics)`; `make_agent` also gives `init` and the policies.
 """
 
-from sac_jax.agent import Agent, SACState, make_agent, make_update
 from sac_jax.config import SACConfig, TrainConfig
-from sac_jax.replay import Transition
+from sac_jax.core.agent import Agent, SACState, make_agent, make_update
+from sac_jax.core.replay import Transition
 
 __all__ = [
     "Agent",

@@ -10,9 +10,9 @@ from typing import NamedTuple
 import jax
 from brax.envs.base import State
 
-from sac_jax import normalizer, priority
-from sac_jax.agent import SACState
-from sac_jax.replay import ReplayState
+from sac_jax.core import normalizer, priority
+from sac_jax.core.agent import SACState
+from sac_jax.core.replay import ReplayState
 
 
 class Carry(NamedTuple):

@@ -112,7 +112,7 @@ class TrainConfig:
     optimizers: tuple[str, ...] = ()
     """Optimizers of variants trained in one program (the report's optimizer study): 'adam' and/or
     'amsgrad', agent v * num_seeds + s using optimizers[v] for its three optimisers and seeded with
-    seed + s (see sac_jax/optimizers.py); sac.optimizer is then unused. Not with buffer_sizes."""
+    seed + s (see sac_jax/core/optimizers.py); sac.optimizer is then unused. Not with buffer_sizes."""
     variant_specs: tuple[str, ...] = ()
     """Variants trained in one program, each a spec of overrides of this run's settings: 'base' (none),
     or key=value items joined by commas among hidden (the width of every hidden layer, at most the
@@ -122,7 +122,7 @@ class TrainConfig:
     computes, up to float rounding (see sac_jax/study.py). Not with buffer_sizes or optimizers."""
     replay_sampling: str = "uniform"
     """How updates sample the replay: 'uniform', 'ere' (emphasise recent experience, see
-    sac_jax/sampling.py) or 'per' (proportional prioritised replay, see sac_jax/priority.py)."""
+    sac_jax/core/sampling.py) or 'per' (proportional prioritised replay, see sac_jax/core/priority.py)."""
     ere_eta: float = 0.996
     """ERE's eta at the start of training (annealed to 1); smaller means more recent data."""
     ere_min_window: int = 5000

@@ -19,7 +19,7 @@ from sac_jax.validation import ConfigError
 
 def policy_arrays(state, sac, action_low, action_high) -> dict[str, np.ndarray]:
     """The arrays of the file: `state` a SACState of one agent, `sac` its SACConfig."""
-    from sac_jax import normalizer
+    from sac_jax.core import normalizer
 
     dense = state.actor_params["params"]["MLP_0"]
     layers = [dense[f"Dense_{i}"] for i in range(len(dense))]

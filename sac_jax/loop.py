@@ -26,10 +26,10 @@ from jax.sharding import Mesh
 
 from envs import wrappers
 from sac_jax import study
-from sac_jax.agent import Agent, make_agent
 from sac_jax.agent_steps import AGENTS, AgentSteps, agent_init_key
 from sac_jax.carry import Carry, ChunkControl, strongly_typed
 from sac_jax.config import Schedule, TrainConfig, make_schedule
+from sac_jax.core.agent import Agent, make_agent
 from sac_jax.episodes import EvalResult
 from sac_jax.fused_eval import FusedEvalSteps
 from sac_jax.sharding import AXIS, compile_programs

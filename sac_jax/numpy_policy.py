@@ -38,7 +38,7 @@ def _elu(x):
     return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
 
 
-# The activations of sac_jax.networks as Flax defines them (GELU is its tanh approximation).
+# The activations of sac_jax.core.networks as Flax defines them (GELU is its tanh approximation).
 ACTIVATIONS = {
     "relu": lambda x: np.maximum(x, 0),
     "tanh": np.tanh,

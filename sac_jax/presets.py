@@ -77,7 +77,7 @@ def preset(env: str) -> TrainConfig:
 # The report's implementation (a Spinning Up fork): the original SAC with a value network, fixed
 # alpha 0.2, Polyak 0.995, learning rate 3e-4, batch 256, 10,000 uniform-random start steps, an L2
 # penalty of 1e-3 on the policy's mean and log-std, its code's initialisation ('report',
-# sac_jax/networks.py), one env and one update per step.
+# sac_jax/core/networks.py), one env and one update per step.
 _REPORT = dict(
     num_envs=1,
     updates_per_step=1,

@@ -34,9 +34,10 @@ from rich.markup import escape
 from rich.progress import Progress
 
 import envs
-from sac_jax import compile_ahead, compile_cache, guard, replay, resources, stop_signals, terminal
+from sac_jax import compile_ahead, compile_cache, guard, resources, stop_signals, terminal
 from sac_jax.checkpoint import DIRNAME, CheckpointError, CheckpointStore, UnreadableCheckpoint, move_aside
 from sac_jax.config import TrainConfig, checkpoint_chunks, to_dict
+from sac_jax.core import replay
 from sac_jax.fused_rows import FusedRows, json_metrics, metrics_from_json
 from sac_jax.host_memory import release_free_memory
 from sac_jax.logger import RunLogger, resume_problem

@@ -18,7 +18,7 @@ from jax.sharding import PartitionSpec as P
 
 from sac_jax.carry import Carry, ChunkControl
 from sac_jax.config import TrainConfig
-from sac_jax.replay import ReplayState
+from sac_jax.core.replay import ReplayState
 
 AXIS = "devices"  # the mesh axis of several devices
 

@@ -30,9 +30,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sac_jax.agent import make_agent
 from sac_jax.config import TrainConfig
-from sac_jax.networks import INPUT_MASK, SELU_FLAG
+from sac_jax.core.agent import make_agent
+from sac_jax.core.networks import INPUT_MASK, SELU_FLAG
 
 BASE = "base"
 # spec key -> how its value is read

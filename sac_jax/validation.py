@@ -9,10 +9,10 @@ import jax
 
 import envs
 from sac_jax import study
-from sac_jax.agent import MATMUL_PRECISIONS, OPTIMIZERS
 from sac_jax.config import TrainConfig, make_schedule
+from sac_jax.core.agent import MATMUL_PRECISIONS, OPTIMIZERS
+from sac_jax.core.networks import ACTIVATIONS, INITS
 from sac_jax.errors import INT32_MAX, ConfigError
-from sac_jax.networks import ACTIVATIONS, INITS
 
 
 def _positive_int(name: str, value: int) -> None:

@@ -24,7 +24,7 @@ OBS, ACT, BATCH = 5, 2, 32
 
 
 def _batch(key, batch=BATCH):
-    from sac_jax.replay import random_transitions
+    from sac_jax.core.replay import random_transitions
 
     return random_transitions(key, (batch,), OBS, ACT, terminal_rate=0.2)
 
@@ -39,8 +39,8 @@ def update() -> dict:
     """Three updates on len(devices) devices (shard_map, each device batch/N rows) against the
     one-device update on the global batch whose noise is drawn in the same N blocks; under
     shard_map's varying-axes checks (a caller's default) and without them (the trainer's)."""
-    from sac_jax.agent import make_agent
     from sac_jax.config import SACConfig
+    from sac_jax.core.agent import make_agent
 
     n = jax.device_count()
     mesh = Mesh(np.array(jax.devices()), ("data",))

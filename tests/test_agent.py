@@ -9,10 +9,10 @@ import numpy as np
 import optax
 import pytest
 
-from sac_jax import distributions, losses
-from sac_jax.agent import make_agent
 from sac_jax.config import SACConfig
-from sac_jax.replay import random_transitions
+from sac_jax.core import distributions, losses
+from sac_jax.core.agent import make_agent
+from sac_jax.core.replay import random_transitions
 
 OBS, ACT, BATCH = 5, 2, 32
 CONFIG = SACConfig(hidden_sizes=(16, 16), batch_size=BATCH)

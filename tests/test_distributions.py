@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from sac_jax import distributions
+from sac_jax.core import distributions
 
 
 def _reference_log_prob(loc, log_std, action):

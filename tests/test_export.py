@@ -16,8 +16,9 @@ import pytest
 import run_helpers as runs
 from run_helpers import snapshot
 
-from sac_jax import SACConfig, SACState, export, export_policy, load_policy, make_agent, normalizer
-from sac_jax.networks import ACTIVATIONS
+from sac_jax import SACConfig, SACState, export, export_policy, load_policy, make_agent
+from sac_jax.core import normalizer
+from sac_jax.core.networks import ACTIVATIONS
 
 NUMPY_POLICY = os.path.join(runs.ROOT, "sac_jax", "numpy_policy.py")
 

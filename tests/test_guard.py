@@ -11,7 +11,8 @@ import pytest
 import run_helpers as runs
 from rich.console import Console
 
-from sac_jax import agent, checkpoint, guard, loop, run
+from sac_jax import checkpoint, guard, loop, run
+from sac_jax.core import agent
 
 QUIET = Console(stderr=True, quiet=True)
 

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sac_jax import losses
+from sac_jax.core import losses
 
 
 def linear_twin_critic(params, obs, action):

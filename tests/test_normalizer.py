@@ -3,7 +3,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from sac_jax import normalizer
+from sac_jax.core import normalizer
 
 
 def test_running_stats_match_numpy_over_all_batches():
@@ -41,8 +41,8 @@ def test_a_feature_constant_through_the_warm_up_is_clipped_not_scaled_by_a_milli
 
 
 def test_the_agent_acts_on_clipped_observations_and_old_runs_keep_no_clip(key):
-    from sac_jax.agent import make_agent
     from sac_jax.config import SACConfig, TrainConfig, from_dict, to_dict
+    from sac_jax.core.agent import make_agent
 
     sac = SACConfig(hidden_sizes=(8,), normalize_observations=True, obs_clip=3.0)
     agent = make_agent(sac, 2, 1)

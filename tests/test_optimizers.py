@@ -6,7 +6,7 @@ import numpy as np
 import optax
 import pytest
 
-from sac_jax import optimizers
+from sac_jax.core import optimizers
 
 
 def _steps(opt, state, params, n=20):

@@ -12,8 +12,8 @@ from test_loop import SMALL
 from test_losses import linear_twin_critic
 
 import envs
-from sac_jax import distributions, losses, priority
-from sac_jax.agent import make_agent
+from sac_jax.core import distributions, losses, priority
+from sac_jax.core.agent import make_agent
 from sac_jax.loop import make_trainer, seed_keys
 
 

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sac_jax import replay
+from sac_jax.core import replay
 
 
 def rows(start, n, obs_size=2, act_size=1):

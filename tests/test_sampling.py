@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 from test_learning import evaluate_pendulum_with
 
-from sac_jax import replay, sampling
+from sac_jax.core import replay, sampling
 from sac_jax.presets import preset
 
 

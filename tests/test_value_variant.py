@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from test_learning import PROBE, evaluate_pendulum_with, train
 
-from sac_jax import losses
-from sac_jax.agent import make_agent
 from sac_jax.config import SACConfig
+from sac_jax.core import losses
+from sac_jax.core.agent import make_agent
+from sac_jax.core.replay import Transition
 from sac_jax.presets import named, preset
-from sac_jax.replay import Transition
 
 VALUE = SACConfig(algorithm="value", hidden_sizes=(16, 16), batch_size=8, autotune_alpha=False, alpha=0.2)
 
@@ -54,8 +54,8 @@ def test_losses_match_the_original_sac_definitions():
     state = agent.init(jax.random.PRNGKey(0))
     data, key = batch(jax.random.PRNGKey(1)), jax.random.PRNGKey(2)
     _, metrics = agent.update(state, data, key)
-    from sac_jax import distributions
-    from sac_jax.networks import Value
+    from sac_jax.core import distributions
+    from sac_jax.core.networks import Value
 
     value = Value(VALUE.hidden_sizes, VALUE.activation, VALUE.init)
     loc, log_std = agent.actor.apply(state.actor_params, data.obs)

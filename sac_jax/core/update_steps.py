@@ -11,10 +11,10 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from sac_jax import distributions, losses, normalizer
 from sac_jax.config import SACConfig
-from sac_jax.networks import Actor, Critic, Value
-from sac_jax.replay import Transition
+from sac_jax.core import distributions, losses, normalizer
+from sac_jax.core.networks import Actor, Critic, Value
+from sac_jax.core.replay import Transition
 
 Metrics = dict[str, jax.Array]
 

@@ -10,7 +10,7 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
-from sac_jax import distributions
+from sac_jax.core import distributions
 
 ActorApply = Callable[[object, jax.Array], tuple[jax.Array, jax.Array]]
 CriticApply = Callable[[object, jax.Array, jax.Array], jax.Array]

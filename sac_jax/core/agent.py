@@ -1,5 +1,5 @@
 """The SAC agent: its state pytree, its initialisation, its policy and its pure update (whose steps
-are sac_jax/update_steps.py, and for the value-network algorithm sac_jax/value_update.py)."""
+are sac_jax/core/update_steps.py, and for the value-network algorithm sac_jax/core/value_update.py)."""
 
 from __future__ import annotations
 
@@ -11,13 +11,13 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from sac_jax import distributions, normalizer, update_steps
 from sac_jax.config import SACConfig
-from sac_jax.networks import Actor, Critic, Value
-from sac_jax.optimizers import adam_or_amsgrad
-from sac_jax.replay import Transition
-from sac_jax.update_steps import Metrics, UpdateParts
-from sac_jax.value_update import value_update
+from sac_jax.core import distributions, normalizer, update_steps
+from sac_jax.core.networks import Actor, Critic, Value
+from sac_jax.core.optimizers import adam_or_amsgrad
+from sac_jax.core.replay import Transition
+from sac_jax.core.update_steps import Metrics, UpdateParts
+from sac_jax.core.value_update import value_update
 
 # SACConfig.matmul_precision's choices (each a name jax.default_matmul_precision takes).
 MATMUL_PRECISIONS = ("highest", "tensorfloat32", "bfloat16", "default")
@@ -72,7 +72,7 @@ def make_agent(
     """The agent's pure functions for `config`.
 
     `optimizer_per_agent`: every optimiser is Adam or AMSGrad by a flag in its state
-    (sac_jax.optimizers; set with `optimizers.use_amsgrad`, default Adam), so that vmapped agents
+    (sac_jax.core.optimizers; set with `optimizers.use_amsgrad`, default Adam), so that vmapped agents
     of both share one program; config.optimizer is then unused.
 
     `per_agent`: the networks hold per-agent constants in their params (a SELU flag and an input

@@ -7,9 +7,9 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from sac_jax import distributions, losses
-from sac_jax.replay import Transition
-from sac_jax.update_steps import (
+from sac_jax.core import distributions, losses
+from sac_jax.core.replay import Transition
+from sac_jax.core.update_steps import (
     Metrics,
     UpdateParts,
     alpha_step,

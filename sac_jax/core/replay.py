@@ -2,7 +2,7 @@
 
 Insertion writes the new rows at a wrapping index (O(rows inserted), never a copy of the whole buffer
 when the buffer is donated through `jit`), and sampling draws uniformly from the filled part only
-(prioritised sampling keeps its priorities beside the buffer, in sac_jax/priority.py).
+(prioritised sampling keeps its priorities beside the buffer, in sac_jax/core/priority.py).
 
 A buffer may hold fewer rows than its arrays have (`limit`): agents of different replay capacities
 then share one program (their arrays stacked at the largest capacity), each ring wrapping at its

@@ -6,7 +6,7 @@ filled size, so early updates of a burst see the whole buffer and late ones most
 is annealed linearly to 1 (uniform) over training. The paper runs K updates after each episode;
 here updates follow every batched env step, so the burst is the last `horizon` updates (k = update
 counter mod horizon, horizon = the episode length), which gives the same schedule of windows.
-Prioritised replay (replay_sampling 'per') samples by priority instead, from sac_jax/priority.py.
+Prioritised replay (replay_sampling 'per') samples by priority instead, from sac_jax/core/priority.py.
 """
 
 from __future__ import annotations
