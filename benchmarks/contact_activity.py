@@ -70,7 +70,7 @@ def main() -> None:
         raise SystemExit(f"--task {args.task}: contact activity is measured on the project's MJX tasks")
     policy = None
     if args.policy:
-        from sac_jax.policy import load_policy
+        from sac_jax.tools.policy import load_policy
 
         policy = jax.vmap(load_policy(args.policy))
     model = env.mj_model

@@ -94,7 +94,7 @@ def main() -> None:
     full, filtered = envs.make("ant"), envs.make("ant", hip_contacts=False)
     policy = None
     if args.policy:
-        from sac_jax.policy import load_policy
+        from sac_jax.tools.policy import load_policy
 
         policy = jax.vmap(load_policy(args.policy))
     act = action_fn(full, policy)

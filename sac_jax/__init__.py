@@ -24,11 +24,11 @@ __all__ = [
 def __getattr__(name: str):
     # load_policy and export_policy need the environments (MuJoCo); importing sac_jax alone should not.
     if name == "load_policy":
-        from sac_jax.policy import load_policy
+        from sac_jax.tools.policy import load_policy
 
         return load_policy
     if name == "export_policy":
-        from sac_jax.export import export_policy
+        from sac_jax.tools.export import export_policy
 
         return export_policy
     raise AttributeError(f"module 'sac_jax' has no attribute {name!r}")

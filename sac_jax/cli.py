@@ -1,5 +1,5 @@
 """The command lines' shared way to refuse input: one line on stderr, `error: ...` naming the flag
-or file and the fix, exit status 2 (train.py, `python -m sac_jax.play`, `python -m sac_jax.plot`).
+or file and the fix, exit status 2 (train.py, `python -m sac_jax.tools.play`, `python -m sac_jax.tools.plot`).
 
 argparse's own refusals print a usage block and then the message; `Parser` turns them into the
 same single line."""

@@ -9,7 +9,7 @@ sinusoidal gait in both engines, from each engine's own reset noise, and prints 
 and standard error of episode return and length and the fraction of episodes that terminated.
 With `--policy RUN_DIR` it also runs the run's trained deterministic policy (its latest checkpoint)
 in both engines: the closed-loop test that long, healthy episodes mean the same in each (for users:
-`python -m sac_jax.evaluate RUN_DIR`). The episodes themselves run in `sac_jax.engines`.
+`python -m sac_jax.tools.evaluate RUN_DIR`). The episodes themselves run in `sac_jax.tools.engines`.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from gym_parity import GYM_IDS  # noqa: E402
 
-from sac_jax.engines import gymnasium_episodes, mjx_episodes, policy_acts  # noqa: E402
+from sac_jax.tools.engines import gymnasium_episodes, mjx_episodes, policy_acts  # noqa: E402
 
 EPISODE_LENGTH = 1000
 
@@ -38,7 +38,7 @@ def gait(t: np.ndarray, action_size: int) -> np.ndarray:
 
 def act_of(task: str, policy, seed: int):
     """The uniform random ("random") or open-loop gait ("gait") policy, or a trained
-    `sac_jax.policy.Policy`, as an act of sac_jax.engines, in the task's control range."""
+    `sac_jax.tools.policy.Policy`, as an act of sac_jax.tools.engines, in the task's control range."""
     if not isinstance(policy, str):
         return policy_acts(policy)
     import envs
@@ -69,7 +69,7 @@ def main() -> None:
     policies: dict = {} if args.only_trained else {"random": "random", "gait": "gait"}
     extra = {}
     if args.policy:
-        from sac_jax.policy import load_policy
+        from sac_jax.tools.policy import load_policy
 
         policy = load_policy(args.policy)
         if policy.config.env != args.task:

@@ -21,7 +21,8 @@ import run_helpers as runs
 from rich.console import Console
 
 import train
-from sac_jax import play, plot, run
+from sac_jax import run
+from sac_jax.tools import play, plot
 from sac_jax.validation import ConfigError
 
 PROGRAMS = {"train": train.main, "play": play.main, "plot": plot.main}
@@ -387,7 +388,7 @@ def _process(*args, env=None, cwd=None):
 PROCESS_CASES = [
     ("every checkpoint truncated", truncate_checkpoints(), ["train.py", *RESUME], False),
     ("checkpoints/ empty", empty_checkpoints, ["train.py", *RESUME], False),
-    ("play: checkpoints/ empty", empty_checkpoints, ["-m", "sac_jax.play", *PLAY], False),
+    ("play: checkpoints/ empty", empty_checkpoints, ["-m", "sac_jax.tools.play", *PLAY], False),
     ("cache dir under a file", None, ["train.py", "--env", "pendulum", "--num-envs", "0"], True),
 ]
 

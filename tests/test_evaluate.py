@@ -1,4 +1,5 @@
-"""`python -m sac_jax.evaluate`: a trained run's policy on Gymnasium's InvertedPendulum-v5 and on MJX."""
+"""`python -m sac_jax.tools.evaluate`: a trained run's policy on Gymnasium's InvertedPendulum-v5 and
+on MJX."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import pytest
 import run_helpers as runs
 from run_helpers import snapshot
 
-from sac_jax import evaluate
+from sac_jax.tools import evaluate
 
 EPISODES = 4  # the same count everywhere: the MJX loop compiles once per count
 
@@ -115,7 +116,7 @@ def test_evaluate_refuses_bad_input_on_one_line(inverted_pendulum_run, tmp_path,
 
 def test_evaluate_as_a_command_exits_2_without_a_traceback(tmp_path):
     result = subprocess.run(
-        [sys.executable, "-m", "sac_jax.evaluate", str(tmp_path / "missing")],
+        [sys.executable, "-m", "sac_jax.tools.evaluate", str(tmp_path / "missing")],
         capture_output=True,
         text=True,
         cwd=runs.ROOT,

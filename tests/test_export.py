@@ -1,4 +1,4 @@
-"""`sac_jax.export_policy` and `sac_jax/numpy_policy.py`: a run's policy without JAX."""
+"""`sac_jax.export_policy` and `sac_jax/tools/numpy_policy.py`: a run's policy without JAX."""
 
 from __future__ import annotations
 
@@ -16,11 +16,12 @@ import pytest
 import run_helpers as runs
 from run_helpers import snapshot
 
-from sac_jax import SACConfig, SACState, export, export_policy, load_policy, make_agent
+from sac_jax import SACConfig, SACState, export_policy, load_policy, make_agent
 from sac_jax.core import normalizer
 from sac_jax.core.networks import ACTIVATIONS
+from sac_jax.tools import export
 
-NUMPY_POLICY = os.path.join(runs.ROOT, "sac_jax", "numpy_policy.py")
+NUMPY_POLICY = os.path.join(runs.ROOT, "sac_jax", "tools", "numpy_policy.py")
 
 
 def copied_numpy_policy():

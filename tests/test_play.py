@@ -16,7 +16,8 @@ from rich.console import Console
 
 import envs
 from envs import wrappers
-from sac_jax import load_policy, play, plot, run
+from sac_jax import load_policy, run
+from sac_jax.tools import play, plot
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +54,7 @@ def test_play_prints_returns_and_writes_a_video_of_one_episode(trained, tmp_path
     video = tmp_path / "episode.mp4"
     env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}  # play chooses EGL itself
     result = subprocess.run(
-        [sys.executable, "-m", "sac_jax.play", str(trained), "--episodes", "3", "--video", str(video)],
+        [sys.executable, "-m", "sac_jax.tools.play", str(trained), "--episodes", "3", "--video", str(video)],
         capture_output=True,
         text=True,
         cwd=runs.ROOT,
@@ -111,7 +112,7 @@ def test_play_without_a_working_opengl_backend_says_so_on_one_line(tmp_path):
     """A machine whose MuJoCo cannot load the requested GL backend gets a hint, not a traceback."""
     env = dict(os.environ, MUJOCO_GL="no-such-backend")
     result = subprocess.run(
-        [sys.executable, "-m", "sac_jax.play", str(tmp_path)], capture_output=True, text=True, env=env
+        [sys.executable, "-m", "sac_jax.tools.play", str(tmp_path)], capture_output=True, text=True, env=env
     )
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
@@ -122,7 +123,8 @@ def test_play_without_a_working_opengl_backend_says_so_on_one_line(tmp_path):
 # play.main in a fresh interpreter, then the OpenGL modules that interpreter imported.
 NO_VIDEO = """
 import json, os, sys
-from sac_jax import opengl, play
+from sac_jax import opengl
+from sac_jax.tools import play
 play.main([sys.argv[1], "--episodes", "2", "--no-video"])
 print(json.dumps(dict(gl=opengl.loaded_modules(), mujoco_gl=os.environ["MUJOCO_GL"])))
 """
@@ -156,7 +158,11 @@ def test_play_renders_a_video_with_osmesa_on_the_cpu(trained, tmp_path):
     # 3 episodes, as the EGL video test plays: its compiled rollout serves this one too
     argv = [str(trained), "--episodes", "3", "--video", str(video), "--width", "160", "--height", "120"]
     result = subprocess.run(
-        [sys.executable, "-m", "sac_jax.play", *argv], capture_output=True, text=True, cwd=runs.ROOT, env=env
+        [sys.executable, "-m", "sac_jax.tools.play", *argv],
+        capture_output=True,
+        text=True,
+        cwd=runs.ROOT,
+        env=env,
     )
     assert result.returncode == 0, result.stderr[-2000:]
     reader = imageio.get_reader(str(video))

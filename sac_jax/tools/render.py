@@ -2,7 +2,7 @@
 
 MuJoCo picks its OpenGL backend from MUJOCO_GL when it is first imported; headless machines need
 `egl` (a GPU driver, or Mesa's libEGL on a CPU) or `osmesa` (Mesa's software renderer, Debian's
-`libosmesa6`). `sac_jax.play` sets `egl` for a video unless the variable is already set, and no
+`libosmesa6`). `sac_jax.tools.play` sets `egl` for a video unless the variable is already set, and no
 backend at all without one (sac_jax.opengl).
 """
 

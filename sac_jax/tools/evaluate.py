@@ -1,4 +1,4 @@
-"""Evaluate a trained run in both engines: `python -m sac_jax.evaluate RUN_DIR [--episodes 10]`.
+"""Evaluate a trained run in both engines: `python -m sac_jax.tools.evaluate RUN_DIR [--episodes 10]`.
 
 Runs the run's deterministic policy (latest or chosen checkpoint) for N episodes on Gymnasium's own
 `<Task>-v5` (MuJoCo's C engine, Gymnasium's reset noise and time limit) and on the project's MJX port
@@ -30,8 +30,8 @@ def _versions() -> dict:
 
 
 def evaluate(policy, episodes: int, seed: int, episode_length: int) -> dict:
-    """Both engines' summaries (sac_jax.engines.summarize) of `episodes` episodes of `policy`."""
-    from sac_jax import engines
+    """Both engines' summaries (sac_jax.tools.engines.summarize) of `episodes` episodes of `policy`."""
+    from sac_jax.tools import engines
 
     task = policy.config.env
     act = engines.policy_acts(policy)
@@ -47,7 +47,7 @@ def _cell(value, fmt: str) -> str:
 
 def table(report: dict) -> str:
     """The engines' statistics as aligned text, one row per engine, and the gap between the means."""
-    from sac_jax.engines import ENGINES
+    from sac_jax.tools.engines import ENGINES
 
     rows = [
         f"{'engine':<22}{'return mean':>12}{'s.e.':>9}{'min':>10}{'max':>10}{'length':>9}{'terminated':>12}"
@@ -78,7 +78,7 @@ def _check_task(args) -> None:
     if task not in GYMNASIUM_IDS:
         raise ConfigError(
             f"{args.run_dir} trained {task!r}, which ports no Gymnasium task; evaluate takes runs of "
-            f"{', '.join(sorted(GYMNASIUM_IDS))} (python -m sac_jax.play RUN_DIR runs any run)"
+            f"{', '.join(sorted(GYMNASIUM_IDS))} (python -m sac_jax.tools.play RUN_DIR runs any run)"
         )
     if args.json and os.path.exists(args.json):
         raise ConfigError(f"--json {args.json} already exists; choose a new path")
@@ -99,7 +99,7 @@ def _outputs(args, policy) -> tuple[int, str]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m sac_jax.evaluate", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m sac_jax.tools.evaluate", description=__doc__)
     parser.add_argument("run_dir")
     parser.add_argument("--episodes", type=int, default=10, help="episodes per engine")
     parser.add_argument("--seed", type=int, default=0, help="reset seeds: Gymnasium's seed+i, MJX's key")
@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> None:
             if value is not None and value <= 0:
                 raise ConfigError(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
         _check_task(args)
-        from sac_jax.policy import load_policy
+        from sac_jax.tools.policy import load_policy
 
         policy = load_policy(args.run_dir, args.seed_index, args.checkpoint)
         episode_length, path = _outputs(args, policy)

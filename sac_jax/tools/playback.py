@@ -10,9 +10,10 @@ import numpy as np
 
 import envs
 from envs import wrappers
-from sac_jax import render, study
+from sac_jax import study
 from sac_jax.episodes import run_episodes as batched_episodes
-from sac_jax.policy import Policy
+from sac_jax.tools import render
+from sac_jax.tools.policy import Policy
 
 
 class Episodes(NamedTuple):

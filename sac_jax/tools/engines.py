@@ -93,7 +93,7 @@ def mjx_episodes(task: str, act: Act, episodes: int, seed: int, episode_length: 
 
 
 def policy_acts(policy) -> Act:
-    """A trained `sac_jax.policy.Policy` as an Act. A run trained with the time feature sees
+    """A trained `sac_jax.tools.policy.Policy` as an Act. A run trained with the time feature sees
     1 - t / episode_length appended to each observation, as in training."""
     horizon = policy.config.episode_length if policy.config.time_feature else None
 

@@ -1,8 +1,8 @@
-"""Export a trained policy for NumPy alone: `python -m sac_jax.export RUN_DIR POLICY.npz`.
+"""Export a trained policy for NumPy alone: `python -m sac_jax.tools.export RUN_DIR POLICY.npz`.
 
 `export_policy(run_dir, path)` writes one seed's actor (the layers that give the Gaussian's mean)
 and observation normaliser, the action range and the time-feature horizon as a `.npz`;
-`sac_jax/numpy_policy.py`, which imports only NumPy, runs it in any Gymnasium loop.
+`sac_jax/tools/numpy_policy.py`, which imports only NumPy, runs it in any Gymnasium loop.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 
-from sac_jax.numpy_policy import FORMAT
+from sac_jax.tools.numpy_policy import FORMAT
 from sac_jax.validation import ConfigError
 
 
@@ -55,7 +55,7 @@ def export_policy(run_dir: str, path: str, seed_index: int = 0, checkpoint: int 
     latest) to `path`, a new `.npz` file (ConfigError if it exists); returns `path`."""
     import envs
     from envs import wrappers
-    from sac_jax.policy import load_policy
+    from sac_jax.tools.policy import load_policy
 
     if not path.endswith(".npz"):
         raise ConfigError(f"{path}: the exported policy is a .npz file; give a path ending in .npz")
@@ -87,7 +87,7 @@ def export_policy(run_dir: str, path: str, seed_index: int = 0, checkpoint: int 
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m sac_jax.export", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m sac_jax.tools.export", description=__doc__)
     parser.add_argument("run_dir")
     parser.add_argument("path", help="the .npz file to write (must not exist)")
     parser.add_argument("--checkpoint", type=int, help="env steps of the checkpoint (default: latest)")
@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> None:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
-    print(f"policy written: {path}; run it with NumPy alone: sac_jax/numpy_policy.py")
+    print(f"policy written: {path}; run it with NumPy alone: sac_jax/tools/numpy_policy.py")
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Compare runs: `python -m sac_jax.plot RUN_DIR... [--label NAME ...] [--output curves]`.
+"""Compare runs: `python -m sac_jax.tools.plot RUN_DIR... [--label NAME ...] [--output curves]`.
 
 Draws each run's deterministic evaluation return against env steps in the report's style (mean over
 seeds, min-max band) and writes OUTPUT.png and OUTPUT.svg. Existing files are kept unless
@@ -15,7 +15,7 @@ from sac_jax.plotting import CurveError, plot_curves, read_curve
 
 
 def _parser() -> Parser:
-    parser = Parser(prog="python -m sac_jax.plot", description=__doc__)
+    parser = Parser(prog="python -m sac_jax.tools.plot", description=__doc__)
     parser.add_argument("run_dirs", nargs="+")
     parser.add_argument("--label", nargs="+", help="one legend label per run (default: directory names)")
     parser.add_argument("--output", default="curves", help="path without extension")

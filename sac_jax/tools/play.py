@@ -1,4 +1,4 @@
-"""Watch a trained policy: `python -m sac_jax.play RUN_DIR [--episodes 10] [--checkpoint STEP]`.
+"""Watch a trained policy: `python -m sac_jax.tools.play RUN_DIR [--episodes 10] [--checkpoint STEP]`.
 
 Runs deterministic episodes of the run's latest (or chosen) checkpoint on its environment, prints
 the mean, min and max return, and writes an MP4 of the first episode under RUN_DIR/videos/ (MuJoCo's
@@ -21,7 +21,7 @@ MAX_FRAME_SIDE = 4096
 
 
 def _parser() -> Parser:
-    parser = Parser(prog="python -m sac_jax.play", description=__doc__)
+    parser = Parser(prog="python -m sac_jax.tools.play", description=__doc__)
     parser.add_argument("run_dir")
     parser.add_argument("--checkpoint", type=int, help="env steps of the checkpoint (default: latest)")
     parser.add_argument("--seed-index", type=int, default=0, help="which of the run's seeds")
@@ -84,10 +84,10 @@ def main(argv: list[str] | None = None) -> None:
     import jax
 
     import envs
-    from sac_jax import render
     from sac_jax.paths import free_path
-    from sac_jax.playback import run_episodes
-    from sac_jax.policy import load_policy
+    from sac_jax.tools import render
+    from sac_jax.tools.playback import run_episodes
+    from sac_jax.tools.policy import load_policy
 
     try:
         policy = load_policy(args.run_dir, args.seed_index, args.checkpoint)
