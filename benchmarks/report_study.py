@@ -9,7 +9,7 @@ compiled program per task: 8 variants x 3 seeds = 24 agents, trained together.
 The variants share the report's baseline (256 units, a ring of 1e6, Adam, ReLU, no time feature)
 and each changes one thing: 128 and 64 units, rings of 1e5 and 1e4, AMSGrad, SELU with LeCun-normal
 init, the time feature. They are data of one program (train.py's --variant-specs, see
-sac_jax/study.py), each agent computing what its variant trained alone computes. The schedule is
+sac_jax/loop/study.py), each agent computing what its variant trained alone computes. The schedule is
 the `report-parallel` preset: the report's implementation at its ratio of one update per env step
 with 128 envs (128 updates of batch 256 per batched step). Flags after `--` override fields as in
 train.py.

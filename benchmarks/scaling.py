@@ -33,7 +33,7 @@ import jax
 import envs
 from benchmarks.throughput import BRAX_SETTING, commit, device_name, ours_config, time_chunks, write_rows
 from sac_jax.config import TrainConfig
-from sac_jax.loop import make_trainer
+from sac_jax.loop.trainer import make_trainer
 from sac_jax.validation import ConfigError, validate
 
 # Per device, for the weak mode; the strong mode multiplies it by the largest count.

@@ -30,7 +30,7 @@ import envs
 from sac_jax.config import SACConfig, TrainConfig
 from sac_jax.core.agent import make_agent
 from sac_jax.core.replay import random_transitions
-from sac_jax.loop import make_trainer, seed_keys
+from sac_jax.loop.trainer import make_trainer, seed_keys
 
 # Brax's published SAC hopper setting (its training notebook), applied to Ant.
 BRAX_SETTING = dict(

@@ -1,7 +1,7 @@
 """Configuration: one frozen dataclass for the algorithm, one for a training run.
 
 Every field's docstring is its `--help` text in `train.py`. Derived values come from functions
-(see `sac_jax.loop`), never from mutating a config.
+(see `sac_jax.loop.trainer`), never from mutating a config.
 """
 
 from __future__ import annotations
@@ -119,7 +119,7 @@ class TrainConfig:
     run's), buffer_size (at most the run's), optimizer, activation (the run's or selu), init and
     time_feature (on/off); e.g. `base hidden=128 activation=selu,init=flax time_feature=on`. Agent
     v * num_seeds + s is variant v seeded with seed + s and computes what that variant trained alone
-    computes, up to float rounding (see sac_jax/study.py). Not with buffer_sizes or optimizers."""
+    computes, up to float rounding (see sac_jax/loop/study.py). Not with buffer_sizes or optimizers."""
     replay_sampling: str = "uniform"
     """How updates sample the replay: 'uniform', 'ere' (emphasise recent experience, see
     sac_jax/core/sampling.py) or 'per' (proportional prioritised replay, see sac_jax/core/priority.py)."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-from sac_jax.loop import Carry, ChunkControl
+from sac_jax.loop.trainer import Carry, ChunkControl
 
 
 def json_metrics(metrics: dict) -> dict:

@@ -10,7 +10,7 @@ return; a second one stops at once, keeping the last complete checkpoint. A sign
 while a chunk compiles can also kill XLA's compiler processes (ptxas on a GPU; a terminal's Ctrl-C
 and `timeout` signal the whole process group), so that compile fails: the chunk never ran, and the
 previous chunk's state is checkpointed instead. Non-finite training values stop the run without
-checkpointing the bad state (sac_jax.guard).
+checkpointing the bad state (sac_jax.loop.guard).
 """
 
 from __future__ import annotations
@@ -34,17 +34,18 @@ from rich.markup import escape
 from rich.progress import Progress
 
 import envs
-from sac_jax import compile_ahead, compile_cache, guard, resources, stop_signals, terminal
+from sac_jax import compile_ahead, compile_cache, resources, stop_signals, terminal
 from sac_jax.checkpoint import DIRNAME, CheckpointError, CheckpointStore, UnreadableCheckpoint, move_aside
 from sac_jax.config import TrainConfig, checkpoint_chunks, to_dict
 from sac_jax.core import replay
 from sac_jax.fused_rows import FusedRows, json_metrics, metrics_from_json
 from sac_jax.host_memory import release_free_memory
 from sac_jax.logger import RunLogger, resume_problem
-from sac_jax.loop import Carry, Trainer, agent_keys, make_trainer
+from sac_jax.loop import guard
+from sac_jax.loop.sharding import place, reshard_replay
+from sac_jax.loop.trainer import Carry, Trainer, agent_keys, make_trainer
 from sac_jax.plotting import plot_curves, read_curve
 from sac_jax.saved_config import config_differences, load_config, with_defaults
-from sac_jax.sharding import place, reshard_replay
 from sac_jax.validation import ConfigError, check_new_dir, validate
 
 

@@ -8,11 +8,11 @@ import os
 import jax
 
 import envs
-from sac_jax import study
 from sac_jax.config import TrainConfig, make_schedule
 from sac_jax.core.agent import MATMUL_PRECISIONS, OPTIMIZERS
 from sac_jax.core.networks import ACTIVATIONS, INITS
 from sac_jax.errors import INT32_MAX, ConfigError
+from sac_jax.loop import study
 
 
 def _positive_int(name: str, value: int) -> None:
@@ -194,7 +194,7 @@ def _check_optimizers(config: TrainConfig) -> None:
 
 
 def _check_variant_specs(config: TrainConfig) -> None:
-    """Variants as data of one program (config.variant_specs, sac_jax/study.py)."""
+    """Variants as data of one program (config.variant_specs, sac_jax/loop/study.py)."""
     specs = config.variant_specs
     if not specs:
         return

@@ -107,7 +107,7 @@ def trainer(mode: str = "data", sampling: str = "uniform") -> dict:
     every device."""
     import envs
     from sac_jax.config import SACConfig, TrainConfig
-    from sac_jax.loop import make_trainer, seed_keys
+    from sac_jax.loop.trainer import make_trainer, seed_keys
 
     sac = SACConfig(hidden_sizes=(8,), batch_size=16, normalize_observations=True)
     seeds = 2 if mode == "data" else jax.device_count()
@@ -142,7 +142,7 @@ def mjx_env(name: str) -> dict:
     constraint solver runs: they trace and run on every device."""
     import envs
     from sac_jax.config import SACConfig, TrainConfig
-    from sac_jax.loop import make_trainer, seed_keys
+    from sac_jax.loop.trainer import make_trainer, seed_keys
 
     config = TrainConfig(**dict(SMALL, env=name), sac=SACConfig(hidden_sizes=(8,), batch_size=16))
     t = make_trainer(config, envs.make(name))
@@ -159,7 +159,7 @@ def fused(mode: str) -> dict:
     same devices: in data mode each device steps the (replicated) episodes beside its own envs."""
     import envs
     from sac_jax.config import SACConfig, TrainConfig
-    from sac_jax.loop import ChunkControl, make_trainer, seed_keys
+    from sac_jax.loop.trainer import ChunkControl, make_trainer, seed_keys
 
     sac = SACConfig(hidden_sizes=(8,), batch_size=16, normalize_observations=True)
     seeds = 2 if mode == "data" else jax.device_count()

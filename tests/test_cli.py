@@ -67,7 +67,7 @@ def test_the_final_checkpoint_loads_back(tmp_path):
     from rich.console import Console
 
     from sac_jax import run
-    from sac_jax.loop import seed_keys
+    from sac_jax.loop.trainer import seed_keys
 
     run_dir = tmp_path / "run"
     assert (

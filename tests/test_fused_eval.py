@@ -18,7 +18,7 @@ from rich.console import Console
 import envs
 from sac_jax import checkpoint, run, terminal
 from sac_jax.config import SACConfig, TrainConfig
-from sac_jax.loop import ChunkControl, make_trainer, seed_keys
+from sac_jax.loop.trainer import ChunkControl, make_trainer, seed_keys
 
 QUIET = Console(stderr=True, quiet=True)
 

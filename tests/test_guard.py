@@ -11,8 +11,10 @@ import pytest
 import run_helpers as runs
 from rich.console import Console
 
-from sac_jax import checkpoint, guard, loop, run
+from sac_jax import checkpoint, run
 from sac_jax.core import agent
+from sac_jax.loop import guard
+from sac_jax.loop import trainer as loop
 
 QUIET = Console(stderr=True, quiet=True)
 

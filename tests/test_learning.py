@@ -8,7 +8,7 @@ import numpy as np
 
 import envs
 from sac_jax.config import SACConfig, TrainConfig
-from sac_jax.loop import make_trainer, seed_keys
+from sac_jax.loop.trainer import make_trainer, seed_keys
 from sac_jax.presets import preset
 
 PROBE = TrainConfig(

@@ -10,7 +10,7 @@ import pytest
 import envs
 from envs.pendulum import Pendulum
 from sac_jax.config import SACConfig, TrainConfig
-from sac_jax.loop import ChunkControl, agent_keys, make_schedule, make_trainer, seed_keys
+from sac_jax.loop.trainer import ChunkControl, agent_keys, make_schedule, make_trainer, seed_keys
 
 SMALL = TrainConfig(
     env="pendulum",

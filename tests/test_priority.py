@@ -14,7 +14,7 @@ from test_losses import linear_twin_critic
 import envs
 from sac_jax.core import distributions, losses, priority
 from sac_jax.core.agent import make_agent
-from sac_jax.loop import make_trainer, seed_keys
+from sac_jax.loop.trainer import make_trainer, seed_keys
 
 
 def assert_consistent(t: priority.SumTree) -> None:

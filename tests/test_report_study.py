@@ -5,8 +5,8 @@ import json
 import os
 
 from benchmarks import report_study
-from sac_jax import study
 from sac_jax.config import to_dict
+from sac_jax.loop import study
 from sac_jax.validation import validate
 
 

@@ -158,7 +158,7 @@ def test_a_checkpoint_that_does_not_fit_the_networks_names_the_leaf(tmp_path):
     import jax
 
     import envs
-    from sac_jax.loop import make_trainer, seed_keys
+    from sac_jax.loop.trainer import make_trainer, seed_keys
 
     run_dir = tmp_path / "run"
     run.start(runs.config(run_dir), console=QUIET, should_stop=lambda chunk: chunk == 1)

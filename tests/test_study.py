@@ -1,4 +1,4 @@
-"""Variants as data of one program (sac_jax/study.py): each agent learns what its variant learns
+"""Variants as data of one program (sac_jax/loop/study.py): each agent learns what its variant learns
 when built the ordinary way, and a narrow agent's absent units stay exactly zero."""
 
 import dataclasses
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import envs
-from sac_jax import study
 from sac_jax.config import SACConfig, TrainConfig
-from sac_jax.loop import agent_keys, make_trainer, seed_keys
+from sac_jax.loop import study
+from sac_jax.loop.trainer import agent_keys, make_trainer, seed_keys
 from sac_jax.validation import ConfigError, validate
 
 # The report's algorithm and initialisation on the pendulum, small enough for a CPU: 200 batched

@@ -77,7 +77,7 @@ def make_agent(
 
     `per_agent`: the networks hold per-agent constants in their params (a SELU flag and an input
     mask, networks.MLP), so that vmapped agents of both activations and of observations with or
-    without the time column share one program (sac_jax/study.py sets them).
+    without the time column share one program (sac_jax/loop/study.py sets them).
 
     `axis_name`: the update runs data-parallel over that mapped axis (shard_map or pmap), each
     device holding an equal share of the batch. Every gradient is averaged over the axis

@@ -31,7 +31,7 @@ LAST_LAYER_SCALE = 3e-3
 REPORT_POLICY_HEAD_SCALE = 1e-3
 REPORT_HIDDEN_BIAS = 0.1
 # Names of the per-agent constants a network holds in its params when variants of several
-# activations or observation sizes share one program (`per_agent=True`, see sac_jax/study.py).
+# activations or observation sizes share one program (`per_agent=True`, see sac_jax/loop/study.py).
 SELU_FLAG = "selu"
 INPUT_MASK = "input_mask"
 

@@ -10,8 +10,8 @@ import numpy as np
 
 import envs
 from envs import wrappers
-from sac_jax import study
-from sac_jax.episodes import run_episodes as batched_episodes
+from sac_jax.loop import study
+from sac_jax.loop.episodes import run_episodes as batched_episodes
 from sac_jax.tools import render
 from sac_jax.tools.policy import Policy
 

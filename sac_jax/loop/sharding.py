@@ -16,9 +16,9 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from sac_jax.carry import Carry, ChunkControl
 from sac_jax.config import TrainConfig
 from sac_jax.core.replay import ReplayState
+from sac_jax.loop.carry import Carry, ChunkControl
 
 AXIS = "devices"  # the mesh axis of several devices
 

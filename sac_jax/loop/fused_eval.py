@@ -13,9 +13,9 @@ import jax.numpy as jnp
 from brax.envs.base import State
 
 from envs import wrappers
-from sac_jax.agent_steps import AgentSteps
-from sac_jax.carry import Carry, ChunkControl, EvalSlots
 from sac_jax.core.agent import SACState
+from sac_jax.loop.agent_steps import AgentSteps
+from sac_jax.loop.carry import Carry, ChunkControl, EvalSlots
 
 
 class FusedEvalSteps(AgentSteps):

@@ -14,13 +14,13 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State
 
 from envs import wrappers
-from sac_jax import guard
-from sac_jax.carry import Carry, EvalSlots, strongly_typed
 from sac_jax.config import TrainConfig
 from sac_jax.core import normalizer, optimizers, priority, replay, sampling
 from sac_jax.core.agent import Agent
 from sac_jax.core.replay import Transition
-from sac_jax.episodes import EvalResult, run_episodes
+from sac_jax.loop import guard
+from sac_jax.loop.carry import Carry, EvalSlots, strongly_typed
+from sac_jax.loop.episodes import EvalResult, run_episodes
 
 AGENTS = "agents"  # the vmap axis of the agents (seeds, variants) one program trains
 

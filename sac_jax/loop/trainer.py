@@ -8,7 +8,7 @@ num_seeds of each variant that shares the program (`config.buffer_sizes`: each a
 at its own capacity, see replay.py; `config.optimizers`: Adam or AMSGrad, see optimizers.py;
 `config.variant_specs`: widths, activations, observations, capacities and optimisers, study.py).
 
-One agent's steps are sac_jax/agent_steps.py (with the evaluations inside the chunks,
+One agent's steps are sac_jax/loop/agent_steps.py (with the evaluations inside the chunks,
 fused_eval.py); how the programs and the carry lie on several devices, sharding.py.
 """
 
@@ -25,14 +25,14 @@ from brax.envs.base import Env
 from jax.sharding import Mesh
 
 from envs import wrappers
-from sac_jax import study
-from sac_jax.agent_steps import AGENTS, AgentSteps, agent_init_key
-from sac_jax.carry import Carry, ChunkControl, strongly_typed
 from sac_jax.config import Schedule, TrainConfig, make_schedule
 from sac_jax.core.agent import Agent, make_agent
-from sac_jax.episodes import EvalResult
-from sac_jax.fused_eval import FusedEvalSteps
-from sac_jax.sharding import AXIS, compile_programs
+from sac_jax.loop import study
+from sac_jax.loop.agent_steps import AGENTS, AgentSteps, agent_init_key
+from sac_jax.loop.carry import Carry, ChunkControl, strongly_typed
+from sac_jax.loop.episodes import EvalResult
+from sac_jax.loop.fused_eval import FusedEvalSteps
+from sac_jax.loop.sharding import AXIS, compile_programs
 from sac_jax.validation import device_count
 
 
@@ -48,7 +48,7 @@ class Trainer(NamedTuple):
     schedule: Schedule
     init: Callable[[jax.Array], Carry]  # (num_agents, 2) keys -> carry
     prefill: Callable[[Carry], Carry]
-    # Metrics averaged over the chunk, plus guard.FIRST_NONFINITE_* entries (see sac_jax.guard).
+    # Metrics averaged over the chunk, plus guard.FIRST_NONFINITE_* entries (see sac_jax.loop.guard).
     # With config.fused_eval it takes a ChunkControl too; carry.evals then holds the evaluations.
     train_chunk: Callable[..., tuple[Carry, dict]]
     evaluate: Callable[[Carry, jax.Array], EvalResult]  # (num_agents, 2) keys
@@ -75,7 +75,7 @@ def make_trainer(
 ) -> Trainer:
     """Builds the compiled pieces of a run of `config` on the unbatched environment `env`.
 
-    `check_finite=False` drops the divergence guard (sac_jax.guard), to measure what it costs.
+    `check_finite=False` drops the divergence guard (sac_jax.loop.guard), to measure what it costs.
     `devices`: the devices to train on; default the first config.devices of jax.devices() (all of
     them when None). One device is the single-device program, unchanged.
     """
