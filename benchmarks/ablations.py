@@ -57,10 +57,11 @@ import numpy as np
 from rich.console import Console
 
 import envs
-from benchmarks.throughput import commit, device_name
-from sac_jax import compile_cache, presets, run
+from benchmarks.common import commit, device_name
+from sac_jax import presets, run
 from sac_jax.config import TrainConfig, to_dict
-from sac_jax.plotting import plot_curves, read_curve
+from sac_jax.run import compile_cache
+from sac_jax.run.plotting import plot_curves, read_curve
 from sac_jax.validation import ConfigError, validate
 
 VARIANT_FILE = "variant.json"  # written last in a variant's directory: the variant finished

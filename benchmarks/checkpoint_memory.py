@@ -79,8 +79,8 @@ def make_carry(rows: int) -> SoakCarry:
 
 def run_child(args) -> None:
     variant = VARIANTS[args.variant]
-    from sac_jax.host_memory import limit_malloc_arenas, release_free_memory
-    from sac_jax.resources import host_rss_bytes
+    from sac_jax.run.host_memory import limit_malloc_arenas, release_free_memory
+    from sac_jax.run.resources import host_rss_bytes
 
     def rss_mb() -> float:
         return host_rss_bytes() / 2**20
@@ -89,7 +89,7 @@ def run_child(args) -> None:
         limit_malloc_arenas()
     import jax
 
-    from sac_jax.checkpoint import CheckpointStore
+    from sac_jax.run.checkpoint import CheckpointStore
 
     carry = jax.block_until_ready(make_carry(args.rows))
     # The next chunk's carry in place of this one's, its buffers donated, as the training loop does.
@@ -168,7 +168,7 @@ def main() -> None:
     if args.quick:
         args.rows, args.saves = 20_000, 3
 
-    from benchmarks.throughput import commit, write_rows
+    from benchmarks.common import commit, write_rows
 
     rows, errors = [], {}
     for name in args.variants:

@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 
 import envs
-from benchmarks.throughput import commit, device_name
+from benchmarks.common import commit, device_name
 from envs import wrappers
 
 

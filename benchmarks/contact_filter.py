@@ -25,8 +25,8 @@ import numpy as np
 from mujoco import mjx
 
 import envs
+from benchmarks.common import commit, device_name
 from benchmarks.solver_options import step_seconds
-from benchmarks.throughput import commit, device_name
 from envs import wrappers
 
 

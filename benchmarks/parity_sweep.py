@@ -2,7 +2,7 @@
 
     python benchmarks/parity_sweep.py --tasks halfcheetah hopper --seeds 8
 
-For each task and action seed, tests/gym_parity.py compares the two engines from three Gymnasium
+For each task and action seed, benchmarks/gym_parity.py compares the two engines from three Gymnasium
 reset states and one state five steps before a termination (float64, CPU). Per run it records the
 largest synced error (one step from Gymnasium's exact state, at every step), the largest free error
 (the project's env running on its own) and the largest drift of Gymnasium against itself started
@@ -21,11 +21,7 @@ import time
 
 os.environ["JAX_ENABLE_X64"] = "1"  # before jax is imported, as in the parity tests
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.join(ROOT, "tests"))
-
-import gym_parity  # noqa: E402
+from benchmarks import gym_parity  # noqa: E402 (after JAX_ENABLE_X64)
 
 COLUMNS = (
     "synced_obs",
@@ -73,7 +69,9 @@ def main() -> None:
     parser.add_argument(
         "--project-solver", action="store_true", help="give Gymnasium's model the project's solver (Humanoid)"
     )
-    parser.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "parity", "sweep.json"))
+    parser.add_argument(
+        "--out", default=os.path.join(os.path.dirname(__file__), "results", "parity", "sweep.json")
+    )
     args = parser.parse_args()
     if args.seeds < 1 or args.steps < 1:
         parser.error("--seeds and --steps must be at least 1")

@@ -25,8 +25,7 @@ import time
 
 import jax
 
-from benchmarks.throughput import commit, device_name, write_rows
-from benchmarks.update_floor import scanned_updates
+from benchmarks.common import commit, device_name, scanned_updates, write_rows
 from sac_jax.config import SACConfig
 
 

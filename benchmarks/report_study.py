@@ -36,11 +36,12 @@ import sys
 from rich.console import Console
 
 from benchmarks.ablations import curve_summary
-from benchmarks.throughput import commit, device_name
-from sac_jax import compile_cache, presets, run
+from benchmarks.common import commit, device_name
+from sac_jax import presets, run
 from sac_jax.config import TrainConfig
-from sac_jax.plotting import plot_curves
-from sac_jax.saved_config import load_config
+from sac_jax.run import compile_cache
+from sac_jax.run.plotting import plot_curves
+from sac_jax.run.saved_config import load_config
 from sac_jax.validation import ConfigError, validate
 
 BASELINE = "base"

@@ -31,7 +31,8 @@ import sys
 import jax
 
 import envs
-from benchmarks.throughput import BRAX_SETTING, commit, device_name, ours_config, time_chunks, write_rows
+from benchmarks.common import commit, device_name, write_rows
+from benchmarks.throughput import BRAX_SETTING, ours_config, time_chunks
 from sac_jax.config import TrainConfig
 from sac_jax.loop.trainer import make_trainer
 from sac_jax.validation import ConfigError, validate

@@ -51,8 +51,8 @@ def growth(rows: list[dict], name: str, start: int = 1) -> tuple[float, float] |
 def first_row_after_the_first_checkpoint(rows: list[dict], config: dict) -> int | None:
     """The index of the first row measured after the first checkpoint was written, from the run's
     config: rows[0] follows the warm-up and rows[k] the k-th chunk (a run without fused
-    evaluation), and a checkpoint follows every checkpoint_chunks-th chunk, the rule sac_jax/run.py
-    follows. None where that cannot be told: a fused run, or too few rows."""
+    evaluation), and a checkpoint follows every checkpoint_chunks-th chunk, the rule
+    sac_jax/run/driver.py follows. None where that cannot be told: a fused run, or too few rows."""
     if config.get("fused_eval") or len(rows) < 3:
         return None
     chunk_env_steps = rows[2]["env_steps"] - rows[1]["env_steps"]

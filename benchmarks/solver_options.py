@@ -30,8 +30,8 @@ import mujoco
 import numpy as np
 
 import envs
+from benchmarks.common import commit, device_name
 from benchmarks.env_throughput import with_options
-from benchmarks.throughput import commit, device_name
 from envs.mjx_env import MjxEnv, gymnasium_asset
 
 

@@ -21,12 +21,12 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import time
 
 import jax
 
 import envs
+from benchmarks.common import commit, device_name, write_rows
 from sac_jax.config import SACConfig, TrainConfig
 from sac_jax.core.agent import make_agent
 from sac_jax.core.replay import random_transitions
@@ -43,30 +43,6 @@ BRAX_SETTING = dict(
     discounting=0.997,
     learning_rate=6e-4,
 )
-
-
-def device_name() -> str:
-    device = jax.devices()[0]
-    return getattr(device, "device_kind", device.platform)
-
-
-def commit() -> str:
-    """The checkout's short commit; SAC_JAX_COMMIT names it where the copy has no .git."""
-    if os.environ.get("SAC_JAX_COMMIT"):
-        return os.environ["SAC_JAX_COMMIT"]
-    try:
-        return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True).strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def write_rows(out_dir: str, prefix: str, meta: dict, rows: list[dict], suffix: str = "") -> str:
-    """Writes {meta, rows} to <out_dir>/<prefix>-<card>[suffix].json and returns the path."""
-    os.makedirs(out_dir, exist_ok=True)
-    path = os.path.join(out_dir, f"{prefix}-{meta['device'].replace(' ', '_')}{suffix}.json")
-    with open(path, "w") as f:
-        json.dump(dict(meta=meta, rows=rows), f, indent=2)
-    return path
 
 
 def ours_config(

@@ -23,15 +23,12 @@ import dataclasses
 import gzip
 import os
 import re
-import time
 
 import jax
 import jax.numpy as jnp
 
-from benchmarks.throughput import commit, device_name, write_rows
+from benchmarks.common import commit, device_name, median_time, scanned_updates, write_rows
 from sac_jax.config import SACConfig
-from sac_jax.core.agent import make_agent
-from sac_jax.core.replay import random_transitions
 
 # HLO instructions that do not launch a kernel of their own.
 FREE_OPCODES = {
@@ -45,16 +42,6 @@ FREE_OPCODES = {
     "replica-id",
 }
 INSTRUCTION = re.compile(r"^\s*(?:ROOT\s+)?[%\w.\-]+\s*=\s*[^=]*?\s([a-z][a-z0-9\-]*)\(")
-
-
-def median_time(fn, *args, repeats: int = 5) -> float:
-    jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t0)
-    return sorted(times)[len(times) // 2]
 
 
 def computations(hlo_text: str) -> dict[str, list[str]]:
@@ -90,34 +77,6 @@ def while_body_ops(hlo_text: str) -> dict[str, int]:
     if not bodies:
         raise RuntimeError("no while loop in the compiled scan")
     return max((launched_ops(comps[b]) for b in bodies if b in comps), key=lambda c: sum(c.values()))
-
-
-def scanned_updates(
-    config: SACConfig,
-    obs_size: int,
-    action_size: int,
-    updates: int,
-    seeds: int | None = None,
-    unroll: int = 1,
-):
-    """The compiled `lax.scan` of `updates` pure updates on random batches, and its arguments;
-    with `seeds`, that many agents vmapped in one program (each argument gains a leading axis)."""
-    agent = make_agent(config, obs_size, action_size)
-
-    def many(state, batches, key):
-        xs = (batches, jax.random.split(key, updates))
-        return jax.lax.scan(lambda s, x: agent.update(s, *x), state, xs, unroll=unroll)
-
-    def inputs(key):
-        batches = random_transitions(key, (updates, config.batch_size), obs_size, action_size)
-        return agent.init(key), batches, key
-
-    if seeds is None:
-        state, batches, key = inputs(jax.random.PRNGKey(0))
-    else:
-        state, batches, key = jax.vmap(inputs)(jax.random.split(jax.random.PRNGKey(0), seeds))
-        many = jax.vmap(many)
-    return jax.jit(many).lower(state, batches, key).compile(), (agent, state, batches, key)
 
 
 def measure_update(

@@ -84,7 +84,7 @@ def child_env(overrides: dict) -> dict:
 
 def measure(batch_size: int, seeds: int, updates: int, variant: Variant) -> dict:
     """Microseconds per update (of all seeds at once) of a compiled scan over `updates` updates."""
-    from benchmarks.update_floor import median_time, scanned_updates
+    from benchmarks.common import median_time, scanned_updates
     from sac_jax.config import SACConfig
 
     start = time.perf_counter()
@@ -149,7 +149,7 @@ def main() -> None:
         return
     updates = 10 if args.quick else args.updates
 
-    from benchmarks.throughput import commit, write_rows
+    from benchmarks.common import commit, write_rows
 
     rows, errors = [], {}
     for name in args.variants:

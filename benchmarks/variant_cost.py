@@ -23,8 +23,7 @@ import jax
 
 import envs
 from benchmarks.ablations import STUDIES, variant_config
-from benchmarks.throughput import commit, device_name, write_rows
-from benchmarks.update_floor import median_time, scanned_updates
+from benchmarks.common import commit, device_name, median_time, scanned_updates, write_rows
 from sac_jax import presets
 
 NETWORK_STUDIES = ("hidden_size", "activation", "optimizer")

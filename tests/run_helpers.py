@@ -127,11 +127,11 @@ def untrained_run(run_dir, config, env_steps: int = 1000) -> None:
 
     import envs
     from sac_jax import make_agent
-    from sac_jax.checkpoint import CheckpointStore
     from sac_jax.config import to_dict
     from sac_jax.core import normalizer
     from sac_jax.loop.carry import Carry
     from sac_jax.loop.trainer import agent_keys, wrap_for_training
+    from sac_jax.run.checkpoint import CheckpointStore
 
     env = envs.make(config.env)
     obs_size = wrap_for_training(env, config).observation_size

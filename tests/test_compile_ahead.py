@@ -11,7 +11,8 @@ import run_helpers as runs
 from jax._src import monitoring
 from rich.console import Console
 
-from sac_jax import compile_ahead, run
+from sac_jax import run
+from sac_jax.run import compile_ahead
 
 QUIET = Console(stderr=True, quiet=True)
 COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"

@@ -10,7 +10,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # Enables the cache as train.py does, compiles one small program, prints the directory.
 SCRIPT = """
 import jax, jax.numpy as jnp
-from sac_jax import compile_cache
+from sac_jax.run import compile_cache
 print(compile_cache.enable())
 jax.jit(lambda x: jnp.sin(x) * 2)(jnp.ones(3)).block_until_ready()
 """

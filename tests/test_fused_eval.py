@@ -16,9 +16,10 @@ import run_helpers as runs
 from rich.console import Console
 
 import envs
-from sac_jax import checkpoint, run, terminal
+from sac_jax import run
 from sac_jax.config import SACConfig, TrainConfig
 from sac_jax.loop.trainer import ChunkControl, make_trainer, seed_keys
+from sac_jax.run import checkpoint, session, terminal
 
 QUIET = Console(stderr=True, quiet=True)
 
@@ -137,7 +138,7 @@ def test_a_fused_run_stopped_with_evaluations_under_way_is_the_uninterrupted_run
 ):
     run_dir = tmp_path / "run"
     with monkeypatch.context() as patch:  # SIGTERM during chunk 3 (env steps 1,000 to 1,500)
-        patch.setattr(run, "make_trainer", sigterm_when(lambda c: int(c.env_steps) == 1000))
+        patch.setattr(session, "make_trainer", sigterm_when(lambda c: int(c.env_steps) == 1000))
         first = run.start(runs.config(run_dir, fused_eval=True), console=QUIET)
     assert first.stopped_by == "SIGTERM"
     record = checkpoint.CheckpointStore(run_dir, create=False).read_record(1500)
@@ -163,7 +164,7 @@ def test_a_fused_run_ended_early_finishes_its_evaluations_and_resumes_exactly(re
 def test_a_stop_while_the_last_evaluations_finish_resumes_to_log_them(reference, tmp_path, monkeypatch):
     run_dir = tmp_path / "run"
     with monkeypatch.context() as patch:  # SIGTERM in the first chunk that only evaluates
-        patch.setattr(run, "make_trainer", sigterm_when(lambda c: not c.train))
+        patch.setattr(session, "make_trainer", sigterm_when(lambda c: not c.train))
         first = run.start(runs.config(run_dir, fused_eval=True), console=QUIET)
     assert first.stopped_by == "SIGTERM"
     record = checkpoint.CheckpointStore(run_dir, create=False).read_record(5000)

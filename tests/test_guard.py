@@ -11,10 +11,11 @@ import pytest
 import run_helpers as runs
 from rich.console import Console
 
-from sac_jax import checkpoint, run
+from sac_jax import run
 from sac_jax.core import agent
 from sac_jax.loop import guard
 from sac_jax.loop import trainer as loop
+from sac_jax.run import checkpoint
 
 QUIET = Console(stderr=True, quiet=True)
 

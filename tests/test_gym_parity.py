@@ -1,6 +1,6 @@
 """The project's MJX tasks against Gymnasium v5 on MuJoCo's C engine, step by step.
 
-Each case runs tests/gym_parity.py in a float64 subprocess (float64 keeps rounding, which chaotic
+Each case runs benchmarks/gym_parity.py in a float64 subprocess (float64 keeps rounding, which chaotic
 contact dynamics amplify, out of the comparison and out of the other tests): from several reset
 states and one state five steps before a termination, the same uniform random actions go to both.
 
@@ -77,7 +77,7 @@ class Parity(NamedTuple):
 
 def start_parity(task: str, steps: int = STEPS, starts: int = 3) -> Parity:
     env = dict(os.environ, JAX_ENABLE_X64="1")
-    script = os.path.join(ROOT, "tests", "gym_parity.py")
+    script = os.path.join(ROOT, "benchmarks", "gym_parity.py")
     flags = ["--project-solver"] if task in PROJECT_SOLVER else []
     # Files, not pipes: a subprocess started ahead of its test must never wait on a full pipe.
     stdout, stderr = tempfile.TemporaryFile("w+"), tempfile.TemporaryFile("w+")
@@ -160,7 +160,13 @@ def test_steps_match_gymnasium(task, parity_report):
 
 def run_statistics(task: str, episodes: int) -> dict:
     result = subprocess.run(
-        [sys.executable, os.path.join(ROOT, "tests", "gym_statistics.py"), task, "--episodes", str(episodes)],
+        [
+            sys.executable,
+            os.path.join(ROOT, "benchmarks", "gym_statistics.py"),
+            task,
+            "--episodes",
+            str(episodes),
+        ],
         capture_output=True,
         text=True,
         timeout=3000,

@@ -5,10 +5,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from gym_parity import GYM_IDS
 
 import envs
 from envs import wrappers
+from envs.originals import GYMNASIUM_IDS as GYM_IDS
 
 # Gymnasium v5 observation and action sizes with default options.
 SIZES = {

@@ -1,4 +1,4 @@
-"""The malloc arena cap that keeps checkpoints from growing host memory (sac_jax/host_memory.py)."""
+"""The malloc arena cap that keeps checkpoints from growing host memory (sac_jax/run/host_memory.py)."""
 
 import os
 import subprocess
@@ -7,7 +7,7 @@ import sys
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-PROBE = "from sac_jax.host_memory import limit_malloc_arenas; print(limit_malloc_arenas())"
+PROBE = "from sac_jax.run.host_memory import limit_malloc_arenas; print(limit_malloc_arenas())"
 
 
 def probe(**env_overrides) -> str:
@@ -28,7 +28,7 @@ def test_the_cap_is_set_on_glibc_unless_the_user_chose_one():
 
 TRIM_PROBE = """
 import os
-from sac_jax.host_memory import release_free_memory
+from sac_jax.run.host_memory import release_free_memory
 
 def rss_mb():
     with open("/proc/self/statm") as f:

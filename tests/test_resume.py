@@ -22,7 +22,9 @@ import pytest
 import run_helpers as runs
 from rich.console import Console
 
-from sac_jax import checkpoint, run
+from sac_jax import run
+from sac_jax.errors import ConfigError
+from sac_jax.run import checkpoint, driver, session
 
 QUIET = Console(stderr=True, quiet=True)
 
@@ -144,13 +146,13 @@ def test_a_checkpoint_of_another_config_is_refused_naming_the_difference(tmp_pat
     run.start(runs.config(run_dir), console=QUIET, should_stop=lambda chunk: chunk == 1)
     config_json = run_dir / "config.json"
     config_json.write_text(config_json.read_text().replace('"batch_size": 128', '"batch_size": 64'))
-    with pytest.raises(run.ConfigError, match=r"sac.batch_size is 128 in the checkpoint, 64 in config.json"):
+    with pytest.raises(ConfigError, match=r"sac.batch_size is 128 in the checkpoint, 64 in config.json"):
         run.resume(str(run_dir), console=QUIET)
 
     config_json.write_text(config_json.read_text().replace('"batch_size": 64', '"batch_size": 128'))
     written = checkpoint.FORMAT_VERSION
     monkeypatch.setattr(checkpoint, "FORMAT_VERSION", written + 1)
-    with pytest.raises(run.ConfigError, match=f"format version {written}, this sac-jax reads {written + 1}"):
+    with pytest.raises(ConfigError, match=f"format version {written}, this sac-jax reads {written + 1}"):
         run.resume(str(run_dir), console=QUIET)
 
 
@@ -229,7 +231,7 @@ def test_a_stop_during_a_chunk_checkpoints_before_its_evaluation(reference, tmp_
     """SIGTERM arriving while chunk 3 trains: its checkpoint is written before its evaluation (which
     can take as long as a chunk), the row is still logged before exit, and the resumed run logs that
     row again from the checkpoint's record: the uninterrupted run's rows and parameters."""
-    make_trainer, chunks = run.make_trainer, []
+    make_trainer, chunks = session.make_trainer, []
 
     def signalling_trainer(*args, **kwargs):
         trainer = make_trainer(*args, **kwargs)
@@ -242,7 +244,7 @@ def test_a_stop_during_a_chunk_checkpoints_before_its_evaluation(reference, tmp_
 
         return trainer._replace(train_chunk=train_chunk)
 
-    monkeypatch.setattr(run, "make_trainer", signalling_trainer)
+    monkeypatch.setattr(session, "make_trainer", signalling_trainer)
     first = run.start(runs.config(tmp_path / "run"), console=QUIET)
     monkeypatch.undo()
     assert first.stopped_by == "SIGTERM" and chunks == [1, 2, 3] and first.env_steps[-1] == 2500
@@ -261,7 +263,7 @@ def _compile_failing_trainer(chunks: list, at_chunk: int, signum: int | None, co
     """make_trainer whose chunk `at_chunk` fails to compile as a GPU's does when a signal reaches
     ptxas too: the signal (if any) is delivered, then XLA's error comes back and nothing runs.
     `consumed`: the chunk fails while running instead, its donated carry already deleted."""
-    make_trainer = run.make_trainer
+    make_trainer = session.make_trainer
 
     def trainer_factory(*args, **kwargs):
         trainer = make_trainer(*args, **kwargs)
@@ -294,7 +296,7 @@ def test_a_signal_that_fails_a_chunks_compile_checkpoints_the_chunk_before(tmp_p
     short = dict(total_steps=3000, checkpoint_every=1000, fused_eval=fused_eval)
     whole = run.start(runs.config(tmp_path / "whole", **short), console=QUIET)
     chunks = []
-    monkeypatch.setattr(run, "make_trainer", _compile_failing_trainer(chunks, 4, signal.SIGINT))
+    monkeypatch.setattr(session, "make_trainer", _compile_failing_trainer(chunks, 4, signal.SIGINT))
     first = run.start(runs.config(tmp_path / "run", **short), console=QUIET)
     monkeypatch.undo()
     assert first.stopped_by == "SIGINT" and chunks == [1, 2, 3, 4]
@@ -310,7 +312,7 @@ def test_a_signal_that_fails_a_chunks_compile_checkpoints_the_chunk_before(tmp_p
 def test_an_error_is_not_taken_for_a_stop_without_a_signal_or_with_the_carry_gone(
     tmp_path, monkeypatch, signum, consumed
 ):
-    monkeypatch.setattr(run, "make_trainer", _compile_failing_trainer([], 2, signum, consumed))
+    monkeypatch.setattr(session, "make_trainer", _compile_failing_trainer([], 2, signum, consumed))
     with pytest.raises(jax.errors.JaxRuntimeError, match="ptxas"):
         run.start(runs.config(tmp_path / "run", total_steps=2000), console=QUIET)
 
@@ -320,7 +322,7 @@ def test_a_signal_that_fails_the_first_compile_says_there_is_nothing_to_resume(t
         os.kill(os.getpid(), signal.SIGTERM)
         raise jax.errors.JaxRuntimeError("INTERNAL: ptxas exited with non-zero error code 2")
 
-    monkeypatch.setattr(run._Training, "begin", failing_begin)
+    monkeypatch.setattr(driver.ChunkDriver, "begin", failing_begin)
     with pytest.raises(run.Interrupted, match=r"stopped \(SIGTERM\) while compiling.*nothing to resume"):
         run.start(runs.config(tmp_path / "run"), console=QUIET)
 

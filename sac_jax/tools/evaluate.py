@@ -72,7 +72,7 @@ def table(report: dict) -> str:
 def _check_task(args) -> None:
     """ConfigError unless the run trained a task that ports a Gymnasium one."""
     from envs.originals import GYMNASIUM_IDS
-    from sac_jax.saved_config import load_config
+    from sac_jax.run.saved_config import load_config
 
     task = load_config(args.run_dir, source=f"run directory {args.run_dir}").env
     if task not in GYMNASIUM_IDS:

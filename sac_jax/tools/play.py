@@ -55,7 +55,7 @@ def _check_episodes_fit(env, episodes: int) -> None:
     """The episodes run as one batch: their environment states must fit in free memory."""
     import jax
 
-    from sac_jax import resources
+    from sac_jax.run import resources
 
     state_bytes = resources.tree_bytes(jax.eval_shape(env.reset, jax.random.PRNGKey(0)))
     needed = state_bytes * episodes * 2  # the step's temporaries: about one more copy

@@ -11,7 +11,7 @@ import os
 
 from sac_jax.cli import Parser, check_output_file, fail
 from sac_jax.errors import ConfigError
-from sac_jax.plotting import CurveError, plot_curves, read_curve
+from sac_jax.run.plotting import CurveError, plot_curves, read_curve
 
 
 def _parser() -> Parser:

@@ -17,12 +17,12 @@ import jax.numpy as jnp
 
 import envs
 from envs import wrappers
-from sac_jax.checkpoint import CheckpointError, CheckpointStore, UnreadableCheckpoint
 from sac_jax.config import TrainConfig
 from sac_jax.core.agent import SACState, make_agent
 from sac_jax.loop import study
 from sac_jax.loop.trainer import agent_keys, wrap_for_training
-from sac_jax.saved_config import load_config
+from sac_jax.run.checkpoint import CheckpointError, CheckpointStore, UnreadableCheckpoint
+from sac_jax.run.saved_config import load_config
 from sac_jax.validation import ConfigError, validate
 
 

@@ -18,22 +18,40 @@ def metrics_from_json(metrics: dict) -> dict:
     return {name: np.asarray(value) for name, value in metrics.items()}
 
 
+def _as_from_json(value) -> np.ndarray:
+    """A metric as `metrics_from_json(json_metrics(...))` gives it back, without the lists: floats
+    widen to float64 and integers to int64, exactly; so a row logged in the run that made it and
+    one logged from a checkpoint's record are the same row."""
+    value = np.asarray(value)
+    if value.dtype.kind == "f":
+        return value.astype(np.float64)
+    if value.dtype.kind in "iu":
+        return value.astype(np.int64)
+    return value
+
+
 class FusedRows:
     """The rows of progress.csv whose evaluation runs inside the training chunks (config.fused_eval).
 
     The row of chunk c (the agent after c chunks; c = 0 after the warm-up) is added when chunk c
     ends, with that chunk's metrics, rate and wall time; its evaluation begins with the next chunk
-    in slot c % slots and the row is logged once the slot's episodes are over. The list is part of
-    each checkpoint's record, so a resumed run logs the same rows.
+    in slot c % slots and the row is logged once the slot's episodes are over. The rows keep their
+    metrics as arrays; `record()` writes them as JSON into each checkpoint's record, and a resumed
+    run takes them up from there (`recorded`), so that it logs the same rows.
     """
 
-    def __init__(self, slots: int, rows: list[dict]):
-        self.slots, self.rows = slots, [dict(row) for row in rows]
+    def __init__(self, slots: int, recorded: list[dict]):
+        self.slots = slots
+        self.rows = [dict(row, metrics=metrics_from_json(row["metrics"])) for row in recorded]
+
+    def record(self) -> list[dict]:
+        """The waiting rows as a checkpoint's record holds them (JSON)."""
+        return [dict(row, metrics=json_metrics(row["metrics"])) for row in self.rows]
 
     def add(self, chunk: int, metrics: dict, rate: float, wall_time: float) -> None:
         # A metric that is NaN for every seed comes from a chunk without updates (the warm-up's).
-        measured = {name: value for name, value in metrics.items() if not np.isnan(value).all()}
-        row = dict(chunk=chunk, metrics=json_metrics(measured), rate=rate, wall_time=wall_time, begun=False)
+        measured = {name: _as_from_json(v) for name, v in metrics.items() if not np.isnan(v).all()}
+        row = dict(chunk=chunk, metrics=measured, rate=rate, wall_time=wall_time, begun=False)
         self.rows.append(row)
 
     def control(self, chunk: int, keys: jax.Array, train: bool, env_steps: int) -> ChunkControl:

@@ -7,7 +7,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from sac_jax.logger import VARIANT_FIELDS
+from sac_jax.run.logger import VARIANT_FIELDS
 
 
 class CurveError(ValueError):

@@ -1,6 +1,6 @@
 """Steps a project task and its Gymnasium v5 original side by side; prints the largest differences.
 
-    JAX_ENABLE_X64=1 python tests/gym_parity.py hopper --starts 3 --steps 50
+    JAX_ENABLE_X64=1 python benchmarks/gym_parity.py hopper --starts 3 --steps 50
 
 Run as a subprocess by tests/test_gym_parity.py so that float64 stays out of the other tests. Start
 states: Gymnasium resets with different seeds, and states a few steps before a termination found by
@@ -22,14 +22,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import sys
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from envs.originals import GYMNASIUM_IDS as GYM_IDS  # noqa: E402
+from envs.originals import GYMNASIUM_IDS as GYM_IDS
 
 # How far apart the nudged Gymnasium run starts, in every qpos entry.
 NUDGE = 1e-12

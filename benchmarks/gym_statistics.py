@@ -1,7 +1,7 @@
 """Episode statistics of a project task and its Gymnasium v5 original under the same fixed policies.
 
-    python tests/gym_statistics.py ant --episodes 32
-    python tests/gym_statistics.py ant --episodes 32 --policy runs/ant-20261213-101500
+    python benchmarks/gym_statistics.py ant --episodes 32
+    python benchmarks/gym_statistics.py ant --episodes 32 --policy runs/ant-20261213-101500
 
 Where contacts make trajectories diverge step by step (Ant, Humanoid), the distributions must still
 agree: this runs full episodes (1,000-step limit) of a uniform random policy and of an open-loop
@@ -16,16 +16,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import sys
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from gym_parity import GYM_IDS  # noqa: E402
-
-from sac_jax.tools.engines import gymnasium_episodes, mjx_episodes, policy_acts  # noqa: E402
+from envs.originals import GYMNASIUM_IDS as GYM_IDS
+from sac_jax.tools.engines import gymnasium_episodes, mjx_episodes, policy_acts
 
 EPISODE_LENGTH = 1000
 
