@@ -108,9 +108,9 @@ def _initialize_distributed() -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from sac_jax.host_memory import limit_malloc_arenas
+    from sac_jax.run.host_memory import limit_malloc_arenas
 
-    limit_malloc_arenas()  # before JAX starts its threads (sac_jax/host_memory.py says why)
+    limit_malloc_arenas()  # before JAX starts its threads (sac_jax/run/host_memory.py says why)
     argv = list(sys.argv[1:] if argv is None else argv)
     from sac_jax.cli import Parser, UsageError
 
@@ -132,7 +132,8 @@ def main(argv: list[str] | None = None) -> None:
             _fail(f"--env: {e}")
 
     _initialize_distributed()
-    from sac_jax import compile_cache, run
+    from sac_jax import run
+    from sac_jax.run import compile_cache
 
     compile_cache.enable(defer_warning=True)  # said before compiling, not before a refusal
     from sac_jax.presets import SETTINGS, named
