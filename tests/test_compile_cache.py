@@ -74,7 +74,7 @@ def test_train_py_keeps_the_warning_back_until_a_run_compiles(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
     script = (
-        "from sac_jax import compile_cache\n"
+        "from sac_jax.run import compile_cache\n"
         "print(compile_cache.enable(defer_warning=True))\n"
         "print(compile_cache.deferred_warning())\n"
         "print(compile_cache.deferred_warning())\n"

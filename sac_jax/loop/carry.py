@@ -1,4 +1,4 @@
-"""What the compiled loop carries between its steps and chunks (see loop.py).
+"""What the compiled loop carries between its steps and chunks (see trainer.py).
 
 Inside agent_steps.py a Carry is one agent's; the Trainer's programs take and return it with a
 leading axis of config.num_agents on every array."""

@@ -1,7 +1,7 @@
 """A run directory's config.json read back, and compared with the config its checkpoints hold.
 
-Used by a resume (run.py) and by reading a trained policy (policy.py), which needs none of run.py's
-driver, logger or progress bar."""
+Used by a resume (session.py) and by reading a trained policy (tools/policy.py), which needs none
+of the chunk driver, logger or progress bar."""
 
 from __future__ import annotations
 
