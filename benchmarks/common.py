@@ -15,6 +15,9 @@ from sac_jax.config import SACConfig
 from sac_jax.core.agent import make_agent
 from sac_jax.core.replay import random_transitions
 
+# Where the scripts write their results by default, whichever group's folder they are in.
+RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
+
 
 def device_name() -> str:
     device = jax.devices()[0]

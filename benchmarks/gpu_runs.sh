@@ -15,7 +15,7 @@
 #
 # Stages: ckpt (checkpoint_memory.py: host memory over ten checkpoint saves of a soak-sized carry;
 # CKPT_VARIANTS picks variants), soak (train.py on Brax's Ant at 4,096 envs, stopped with SIGINT after $SOAK_S seconds, which
-# ends the chunk and writes a checkpoint, then benchmarks/soak_memory.py on it), serial (the soak's
+# ends the chunk and writes a checkpoint, then benchmarks/memory/soak_memory.py on it), serial (the soak's
 # settings to the end of the first chunk with SAC_JAX_COMPILE_AHEAD=0 and no compile cache; prints its
 # time to that chunk's row next to the soak's, when the soak ran in the same job), floor
 # (update_floor.py), levers (update_levers.py), profile (profile_update.py), envs (env_throughput.py),
@@ -109,7 +109,7 @@ soak() {
   timeout --foreground --preserve-status -s INT -k 120 "${SOAK_S:-330}" "$python" train.py "${sizes[@]}" \
     --total-steps "$total" --no-fused-eval --output-dir "$run" > "$LOG_DIR/soak.log" 2>&1
   local rc=$?
-  "$python" benchmarks/soak_memory.py "$run" > "$LOG_DIR/soak_memory.md" 2>&1 || rc=1
+  "$python" benchmarks/memory/soak_memory.py "$run" > "$LOG_DIR/soak_memory.md" 2>&1 || rc=1
   return "$rc"
 }
 
@@ -136,11 +136,11 @@ serial() {
 ckpt() {
   local variants=()
   [ -n "${CKPT_VARIANTS:-}" ] && read -r -a variants <<< "--variants $CKPT_VARIANTS"
-  limited ckpt "${CKPT_S:-120}" "$python" benchmarks/checkpoint_memory.py "${script_flags[@]}" "${variants[@]}"
+  limited ckpt "${CKPT_S:-120}" "$python" benchmarks/memory/checkpoint_memory.py "${script_flags[@]}" "${variants[@]}"
 }
 
 floor() {
-  limited floor "${FLOOR_S:-150}" "$python" benchmarks/update_floor.py "${script_flags[@]}" \
+  limited floor "${FLOOR_S:-150}" "$python" benchmarks/perf/update_floor.py "${script_flags[@]}" \
     --hlo "$LOG_DIR/update.hlo.txt.gz"
 }
 
@@ -149,18 +149,18 @@ levers() {
   [ -n "${LEVERS_VARIANTS:-}" ] && read -r -a variants <<< "--variants $LEVERS_VARIANTS"
   local shapes=()
   [ -n "${LEVERS_SHAPES:-}" ] && read -r -a shapes <<< "--shapes $LEVERS_SHAPES"
-  limited levers "${LEVERS_S:-300}" "$python" benchmarks/update_levers.py "${script_flags[@]}" "${variants[@]}" \
+  limited levers "${LEVERS_S:-300}" "$python" benchmarks/perf/update_levers.py "${script_flags[@]}" "${variants[@]}" \
     "${shapes[@]}"
 }
 
 profile() {
-  limited profile "${PROFILE_S:-150}" "$python" benchmarks/profile_update.py "${script_flags[@]}" --top 30
+  limited profile "${PROFILE_S:-150}" "$python" benchmarks/perf/profile_update.py "${script_flags[@]}" --top 30
 }
 
 envs() {
   local sizes=(--steps 20 --compile-threads 6)
   [ "$quick" -eq 1 ] && sizes=(--steps 5 --tasks inverted_pendulum --batches 8)
-  limited envs "${ENVS_S:-400}" "$python" benchmarks/env_throughput.py "${sizes[@]}" "${out_flags[@]}"
+  limited envs "${ENVS_S:-400}" "$python" benchmarks/perf/env_throughput.py "${sizes[@]}" "${out_flags[@]}"
 }
 
 fast() {
@@ -178,7 +178,7 @@ fast() {
   fraction=$(awk -v n="${#updates[@]}" 'BEGIN { printf "%.2f", 0.9 / n }')
   for u in "${updates[@]}"; do
     XLA_PYTHON_CLIENT_MEM_FRACTION=$fraction timeout -k 30 $(( ${FAST_S:-480} + 90 )) \
-      "$python" benchmarks/time_to_return.py "${out[@]}" "${sizes[@]}" --updates-per-step "$u" \
+      "$python" benchmarks/perf/time_to_return.py "${out[@]}" "${sizes[@]}" --updates-per-step "$u" \
       > "$LOG_DIR/fast-u$u.log" 2>&1 &
     pids+=($!)
   done

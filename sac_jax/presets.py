@@ -146,7 +146,7 @@ SETTINGS: dict[str, dict] = {
     "report": _REPORT,
     # The report's implementation at its ratio of one update per env step, with 128 envs: 128
     # updates of batch 256 after each batched step, evaluations inside the training steps. The
-    # schedule of the report's whole study as one program (benchmarks/report_study.py).
+    # schedule of the report's whole study as one program (benchmarks/studies/report_study.py).
     "report-parallel": dict(_REPORT, num_envs=128, updates_per_step=128, eval_every=50_000, fused_eval=True),
 }
 

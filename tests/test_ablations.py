@@ -9,7 +9,7 @@ import sys
 import pytest
 from run_helpers import ROOT, progress_rows
 
-from benchmarks.ablations import (
+from benchmarks.studies.ablations import (
     STUDIES,
     collect,
     markdown_table,
@@ -77,7 +77,7 @@ def _ablations(*args, out, study="optimizer"):
     flags += ["--", "--learning-starts", "100", "--start-steps", "100", "--eval-episodes", "1"]
     # Run by path, the script finds the benchmarks package (and this tree's sac_jax) through PYTHONPATH.
     env = dict(os.environ, SAC_JAX_CACHE_DIR=str(out / "xla"), PYTHONPATH=ROOT)
-    script = os.path.join(ROOT, "benchmarks", "ablations.py")
+    script = os.path.join(ROOT, "benchmarks", "studies", "ablations.py")
     return subprocess.run([sys.executable, script, *flags], capture_output=True, text=True, env=env)
 
 
@@ -154,7 +154,7 @@ def test_an_unfinished_shared_program_is_never_overwritten(tmp_path):
 
 
 def test_variant_cost_times_each_network_variant(tmp_path):
-    script = os.path.join(ROOT, "benchmarks", "variant_cost.py")
+    script = os.path.join(ROOT, "benchmarks", "perf", "variant_cost.py")
     flags = ["--env", "pendulum", "--studies", "optimizer", "--updates", "3", "--out", str(tmp_path)]
     env = dict(os.environ, PYTHONPATH=ROOT)
     done = subprocess.run([sys.executable, script, *flags], capture_output=True, text=True, env=env)

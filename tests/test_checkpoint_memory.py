@@ -1,11 +1,12 @@
-"""benchmarks/checkpoint_memory.py: host memory over repeated checkpoint saves, one process a variant."""
+"""benchmarks/memory/checkpoint_memory.py: host memory over repeated checkpoint saves, one
+process a variant."""
 
 import json
 import os
 import subprocess
 import sys
 
-from benchmarks.checkpoint_memory import summary
+from benchmarks.memory.checkpoint_memory import summary
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # Run by path, the script finds the benchmarks package (and this tree's sac_jax) through PYTHONPATH.
@@ -20,7 +21,7 @@ def test_the_first_save_step_is_apart_from_the_change_and_spread_after_it():
 
 
 def test_a_quick_run_saves_real_checkpoints_and_writes_its_rows(tmp_path):
-    script = os.path.join(ROOT, "benchmarks", "checkpoint_memory.py")
+    script = os.path.join(ROOT, "benchmarks", "memory", "checkpoint_memory.py")
     done = subprocess.run(
         [sys.executable, script, "--quick", "--variants", "library", "device-get", "--out", str(tmp_path)],
         cwd=ROOT,
@@ -41,7 +42,7 @@ def test_a_quick_run_saves_real_checkpoints_and_writes_its_rows(tmp_path):
 
 
 def test_bad_sizes_are_refused_in_one_line():
-    script = os.path.join(ROOT, "benchmarks", "checkpoint_memory.py")
+    script = os.path.join(ROOT, "benchmarks", "memory", "checkpoint_memory.py")
     done = subprocess.run([sys.executable, script, "--saves", "1"], capture_output=True, text=True, env=ENV)
     assert done.returncode == 2
     assert "--saves 2 or more" in done.stderr and "Traceback" not in done.stderr

@@ -1,8 +1,8 @@
-"""benchmarks/env_throughput.py gathers the rows of several invocations in one file per card."""
+"""benchmarks/perf/env_throughput.py gathers the rows of several invocations in one file per card."""
 
 import json
 
-from benchmarks.env_throughput import merge_rows
+from benchmarks.perf.env_throughput import merge_rows
 
 
 def row(task, batch, rate, **options):

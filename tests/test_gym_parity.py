@@ -1,6 +1,6 @@
 """The project's MJX tasks against Gymnasium v5 on MuJoCo's C engine, step by step.
 
-Each case runs benchmarks/gym_parity.py in a float64 subprocess (float64 keeps rounding, which chaotic
+Each case runs benchmarks/physics/gym_parity.py in a float64 subprocess (float64 keeps rounding, which chaotic
 contact dynamics amplify, out of the comparison and out of the other tests): from several reset
 states and one state five steps before a termination, the same uniform random actions go to both.
 
@@ -16,7 +16,7 @@ Two checks per start state, 50 steps each:
   as far as the dynamics amplify them, and that depends on the trajectory: on HalfCheetah,
   Gymnasium started 1e-12 apart from itself drifts by 7e-8 to 0.13 in observations over 50 steps,
   depending on the actions. The free tolerances therefore carry a wide margin over what was
-  measured (benchmarks/parity_sweep.py, mujoco and mujoco-mjx 4.1.0); the synced ones are the
+  measured (benchmarks/physics/parity_sweep.py, mujoco and mujoco-mjx 4.1.0); the synced ones are the
   precise statement.
 """
 
@@ -77,7 +77,7 @@ class Parity(NamedTuple):
 
 def start_parity(task: str, steps: int = STEPS, starts: int = 3) -> Parity:
     env = dict(os.environ, JAX_ENABLE_X64="1")
-    script = os.path.join(ROOT, "benchmarks", "gym_parity.py")
+    script = os.path.join(ROOT, "benchmarks", "physics", "gym_parity.py")
     flags = ["--project-solver"] if task in PROJECT_SOLVER else []
     # Files, not pipes: a subprocess started ahead of its test must never wait on a full pipe.
     stdout, stderr = tempfile.TemporaryFile("w+"), tempfile.TemporaryFile("w+")
@@ -162,7 +162,7 @@ def run_statistics(task: str, episodes: int) -> dict:
     result = subprocess.run(
         [
             sys.executable,
-            os.path.join(ROOT, "benchmarks", "gym_statistics.py"),
+            os.path.join(ROOT, "benchmarks", "physics", "gym_statistics.py"),
             task,
             "--episodes",
             str(episodes),

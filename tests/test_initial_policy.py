@@ -1,8 +1,8 @@
-"""benchmarks/initial_policy.py: the untrained policy's outputs per activation and initialisation."""
+"""benchmarks/studies/initial_policy.py: the untrained policy's outputs per activation and initialisation."""
 
 import jax.numpy as jnp
 
-from benchmarks.initial_policy import policy_statistics, rows
+from benchmarks.studies.initial_policy import policy_statistics, rows
 
 
 def test_statistics_of_known_outputs():

@@ -32,7 +32,7 @@ def test_the_mjx_locomotion_presets_fuse_evaluation_into_training_and_the_cheap_
 
 
 def test_time_to_return_reads_the_first_row_at_the_target(tmp_path):
-    from benchmarks.time_to_return import final_returns, first_reaching
+    from benchmarks.perf.time_to_return import final_returns, first_reaching
 
     progress = tmp_path / "progress.csv"
     progress.write_text(

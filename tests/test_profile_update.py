@@ -1,8 +1,8 @@
-"""benchmarks/profile_update.py reads a profiler trace: device kernels only, overlaps counted once."""
+"""benchmarks/perf/profile_update.py reads a profiler trace: device kernels only, overlaps counted once."""
 
 import pytest
 
-from benchmarks.profile_update import busy_us, by_kernel, device_lines, kernel_events, summarize
+from benchmarks.perf.profile_update import busy_us, by_kernel, device_lines, kernel_events, summarize
 
 
 def process(pid, name):

@@ -1,10 +1,11 @@
-"""benchmarks/report_study.py: the study's one config, and its figures and table from a program's rows."""
+"""benchmarks/studies/report_study.py: the study's one config, and its figures and table from a
+program's rows."""
 
 import csv
 import json
 import os
 
-from benchmarks import report_study
+from benchmarks.studies import report_study
 from sac_jax.config import to_dict
 from sac_jax.loop import study
 from sac_jax.validation import validate

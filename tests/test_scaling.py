@@ -1,4 +1,4 @@
-"""benchmarks/scaling.py on CPU devices: the rows' sizes follow each mode's rule, and bad counts
+"""benchmarks/perf/scaling.py on CPU devices: the rows' sizes follow each mode's rule, and bad counts
 are one-line errors. (CPU devices share the host's cores, so the efficiencies mean nothing here.)"""
 
 import json
@@ -8,7 +8,7 @@ import sys
 
 import run_helpers as runs
 
-SCRIPT = os.path.join(runs.ROOT, "benchmarks", "scaling.py")
+SCRIPT = os.path.join(runs.ROOT, "benchmarks", "perf", "scaling.py")
 
 
 def scaling(*args: str, devices: int = 2, timeout: int = 300) -> subprocess.CompletedProcess:

@@ -1,6 +1,6 @@
-"""benchmarks/soak_memory.py: memory growth after a run's first row, from its system.csv."""
+"""benchmarks/memory/soak_memory.py: memory growth after a run's first row, from its system.csv."""
 
-from benchmarks.soak_memory import first_row_after_the_first_checkpoint, growth, read_rows
+from benchmarks.memory.soak_memory import first_row_after_the_first_checkpoint, growth, read_rows
 
 
 def test_growth_is_counted_from_the_second_row_and_a_blank_is_unmeasured(tmp_path):

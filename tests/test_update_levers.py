@@ -1,4 +1,4 @@
-"""benchmarks/update_levers.py: each variant's process gets the caller's settings plus its own."""
+"""benchmarks/perf/update_levers.py: each variant's process gets the caller's settings plus its own."""
 
 import argparse
 import json
@@ -8,10 +8,10 @@ import sys
 
 import pytest
 
-from benchmarks.update_levers import VARIANTS, child_env, parse_shape
+from benchmarks.perf.update_levers import VARIANTS, child_env, parse_shape
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-BENCHMARKS = os.path.join(ROOT, "benchmarks")
+BENCHMARKS = os.path.join(ROOT, "benchmarks", "perf")
 # Run by path, the script finds the benchmarks package (and this tree's sac_jax) through PYTHONPATH.
 ENV = dict(os.environ, PYTHONPATH=ROOT)
 

@@ -1,7 +1,7 @@
 """Where does a run's host memory go when it writes checkpoints? One process per variant.
 
-    python benchmarks/checkpoint_memory.py              # a soak-sized carry (a 512 MB replay buffer)
-    python benchmarks/checkpoint_memory.py --quick      # tiny sizes, to check the script on a CPU
+    python benchmarks/memory/checkpoint_memory.py              # a soak-sized carry (a 512 MB replay buffer)
+    python benchmarks/memory/checkpoint_memory.py --quick      # tiny sizes, to check the script on a CPU
 
 Each variant puts a carry of the soak's size on the default device (a replay buffer of `--rows`
 Ant transitions, 64 float32 each, and an agent of 100 leaves of 256 x 256) and writes `--saves`
@@ -32,6 +32,7 @@ import time
 from typing import Any, NamedTuple
 
 from benchmarks import child_rows
+from benchmarks.common import RESULTS
 
 ROW_PREFIX = "CKPT_ROW "
 FLOATS_PER_TRANSITION = 64  # Brax's Ant: observation and next observation (27 each), action (8), reward, done
@@ -128,7 +129,7 @@ def run_child(args) -> None:
 
 
 def run_variant(name: str, args) -> tuple[dict | None, str]:
-    command = [sys.executable, "-m", "benchmarks.checkpoint_memory", "--child", "--variant", name]
+    command = [sys.executable, "-m", "benchmarks.memory.checkpoint_memory", "--child", "--variant", name]
     command += ["--rows", str(args.rows), "--saves", str(args.saves)]
     env = {k: v for k, v in os.environ.items() if k != "MALLOC_ARENA_MAX"}
     env.update(VARIANTS[name].env)
@@ -156,7 +157,7 @@ def main() -> None:
     parser.add_argument("--saves", type=int, default=10, help="checkpoints written per variant")
     parser.add_argument("--timeout", type=int, default=240, help="seconds allowed per variant")
     parser.add_argument("--quick", action="store_true", help="tiny sizes, for a CPU check")
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    parser.add_argument("--out", default=os.path.join(RESULTS))
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--variant", default="library", help=argparse.SUPPRESS)
     args = parser.parse_args()

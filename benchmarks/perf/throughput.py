@@ -1,7 +1,7 @@
 """Throughput of the training loop and of the pure update, side by side with Brax's SAC.
 
-    python benchmarks/throughput.py                # Brax's published SAC setting applied to Ant
-    python benchmarks/throughput.py --quick        # tiny sizes, to check the script on a CPU
+    python benchmarks/perf/throughput.py                # Brax's published SAC setting applied to Ant
+    python benchmarks/perf/throughput.py --quick        # tiny sizes, to check the script on a CPU
 
 Measures, in one process on one device:
   * ours: env steps/s and updates/s of the compiled loop (chunks after the first, so compile time is
@@ -26,7 +26,7 @@ import time
 import jax
 
 import envs
-from benchmarks.common import commit, device_name, write_rows
+from benchmarks.common import RESULTS, commit, device_name, write_rows
 from sac_jax.config import SACConfig, TrainConfig
 from sac_jax.core.agent import make_agent
 from sac_jax.core.replay import random_transitions
@@ -166,7 +166,7 @@ def main() -> None:
         "--guard-env",
         help="also time the loop on this env with and without the divergence guard (e.g. pendulum)",
     )
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    parser.add_argument("--out", default=os.path.join(RESULTS))
     args = parser.parse_args()
 
     setting = dict(BRAX_SETTING, chunk_steps=args.chunk_steps)
@@ -195,7 +195,7 @@ def main() -> None:
             rows.append(bench_ours(args.guard_env, setting, args.chunks, check_finite=check_finite))
             print(json.dumps(rows[-1]), flush=True)
     if not args.skip_brax:
-        from benchmarks.brax_baseline import run_brax_sac
+        from benchmarks.perf.brax_baseline import run_brax_sac
 
         brax_env = args.env.removeprefix("brax-")
         brax_args = {k: v for k, v in setting.items() if k != "chunk_steps"}

@@ -1,9 +1,9 @@
 """Time (wall clock, compile included) and env steps to a target return, per seed.
 
-    python benchmarks/time_to_return.py --env ant --preset fast --target 5000 --budget-s 600
-    python benchmarks/time_to_return.py --env halfcheetah --preset classic --target 10000
-    python benchmarks/time_to_return.py --env ant --preset classic-parallel --target 5000 --budget-s 560
-    python benchmarks/time_to_return.py --env pendulum --preset pendulum --target -300 --seeds 2  # CPU check
+    python benchmarks/perf/time_to_return.py --env ant --preset fast --target 5000 --budget-s 600
+    python benchmarks/perf/time_to_return.py --env halfcheetah --preset classic --target 10000
+    python benchmarks/perf/time_to_return.py --env ant --preset classic-parallel --target 5000 --budget-s 560
+    python benchmarks/perf/time_to_return.py --env pendulum --preset pendulum --target -300 --seeds 2  # CPU
 
 Trains the seeds vmapped in one program (`train.py`'s loop, evaluation after every chunk) and
 stops at the wall-clock budget or at the end of the preset's steps. A seed reaches the target at
@@ -30,6 +30,7 @@ import time
 import jax
 from rich.console import Console
 
+from benchmarks.common import RESULTS
 from sac_jax import presets, run
 
 
@@ -70,7 +71,7 @@ def main() -> None:
     parser.add_argument("--target", type=float, required=True)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--budget-s", type=float, default=600.0, help="wall-clock limit, compile included")
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "time_to_return"))
+    parser.add_argument("--out", default=os.path.join(RESULTS, "time_to_return"))
     args, overrides = parser.parse_known_args()
     overrides = [a for a in overrides if a != "--"]
 

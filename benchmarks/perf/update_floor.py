@@ -1,7 +1,7 @@
 """How fast could one SAC update be on this device? Its measured time next to two floors.
 
-    python benchmarks/update_floor.py                  # batch 256, hidden 256x256, Ant's sizes
-    python benchmarks/update_floor.py --quick          # small sizes, to check the script on a CPU
+    python benchmarks/perf/update_floor.py                  # batch 256, hidden 256x256, Ant's sizes
+    python benchmarks/perf/update_floor.py --quick          # small sizes, to check the script on a CPU
 
 For the pure update (twin Q, tuned alpha) this reports:
   * measured: updates/s of `lax.scan` over 1,000 updates (median of 5 calls), for each variant
@@ -27,7 +27,7 @@ import re
 import jax
 import jax.numpy as jnp
 
-from benchmarks.common import commit, device_name, median_time, scanned_updates, write_rows
+from benchmarks.common import RESULTS, commit, device_name, median_time, scanned_updates, write_rows
 from sac_jax.config import SACConfig
 
 # HLO instructions that do not launch a kernel of their own.
@@ -171,7 +171,7 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=1000)
     parser.add_argument("--quick", action="store_true", help="small sizes, for a CPU check")
     parser.add_argument("--hlo", help="also write the default variant's optimised HLO here (gzipped text)")
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    parser.add_argument("--out", default=os.path.join(RESULTS))
     args = parser.parse_args()
     obs_size, action_size = 27, 8  # Ant's
     matmul_n, chain = (512, 20) if args.quick else (8192, 200)

@@ -7,7 +7,7 @@ callbacks, so that the compile time and the first evaluation are kept out of the
 Use it from another benchmark script (`from brax_baseline import run_brax_sac` with `benchmarks/` on
 the path) or run it on its own:
 
-    python benchmarks/brax_baseline.py --env hopper --num-timesteps 1000000
+    python benchmarks/perf/brax_baseline.py --env hopper --num-timesteps 1000000
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Steps a project task and its Gymnasium v5 original side by side; prints the largest differences.
 
-    JAX_ENABLE_X64=1 python benchmarks/gym_parity.py hopper --starts 3 --steps 50
+    JAX_ENABLE_X64=1 python benchmarks/physics/gym_parity.py hopper --starts 3 --steps 50
 
 Run as a subprocess by tests/test_gym_parity.py so that float64 stays out of the other tests. Start
 states: Gymnasium resets with different seeds, and states a few steps before a termination found by

@@ -1,7 +1,7 @@
 """What the constraint solver's iteration limits cost and buy in the project's MJX tasks.
 
-    python benchmarks/solver_options.py --task ant
-    python benchmarks/solver_options.py --task ant --variants 10,10 4,8 1,4 --envs 1024
+    python benchmarks/physics/solver_options.py --task ant
+    python benchmarks/physics/solver_options.py --task ant --variants 10,10 4,8 1,4 --envs 1024
 
 Gymnasium's XML files keep MuJoCo's limits of 100 Newton iterations and 50 line-search steps; the
 project's tasks cap them (`envs/mjx_env.py`). MuJoCo C stops both loops once converged, but MJX runs
@@ -30,8 +30,8 @@ import mujoco
 import numpy as np
 
 import envs
-from benchmarks.common import commit, device_name
-from benchmarks.env_throughput import with_options
+from benchmarks.common import RESULTS, commit, device_name
+from benchmarks.perf.env_throughput import with_options
 from envs.mjx_env import MjxEnv, gymnasium_asset
 
 
@@ -100,7 +100,7 @@ def main() -> None:
     parser.add_argument("--envs", type=int, default=64, help="batch of the timed step")
     parser.add_argument("--states", type=int, default=16, help="rollouts whose states are compared")
     parser.add_argument("--steps", type=int, default=60, help="length of those rollouts")
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    parser.add_argument("--out", default=os.path.join(RESULTS))
     args = parser.parse_args()
 
     xml = xml_limits(args.task)

@@ -1,9 +1,9 @@
 """Which launch-latency levers move the pure SAC update on this device? One process per variant.
 
-    python benchmarks/update_levers.py                        # every variant
-    python benchmarks/update_levers.py --variants baseline tf32
-    python benchmarks/update_levers.py --shapes 256x1        # batch 256, one seed only (target 2)
-    python benchmarks/update_levers.py --quick                # tiny sizes, to check the script on a CPU
+    python benchmarks/perf/update_levers.py                        # every variant
+    python benchmarks/perf/update_levers.py --variants baseline tf32
+    python benchmarks/perf/update_levers.py --shapes 256x1        # batch 256, one seed only (target 2)
+    python benchmarks/perf/update_levers.py --quick                # tiny sizes, to check the script on a CPU
 
 XLA reads its flags once per process, so every variant runs in a child process of its own:
   baseline       the caller's settings (JAX_DEFAULT_MATMUL_PRECISION and XLA_FLAGS as they are)
@@ -34,6 +34,7 @@ import time
 from typing import NamedTuple
 
 from benchmarks import child_rows
+from benchmarks.common import RESULTS
 
 COMMAND_BUFFERS = "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN"
 
@@ -117,7 +118,7 @@ def run_variant(name: str, updates: int, timeout_s: int, shapes) -> tuple[list[d
     """The variant's rows, and an error line where its process failed (rows measured before the
     failure are kept)."""
     variant = VARIANTS[name]
-    command = [sys.executable, "-m", "benchmarks.update_levers", "--child", "--updates", str(updates)]
+    command = [sys.executable, "-m", "benchmarks.perf.update_levers", "--child", "--updates", str(updates)]
     command += ["--variant", name, "--shapes", *(f"{b}x{n}" for b, n in shapes)]
     env = child_rows.package_env(child_env(variant.env))
     rows, error = child_rows.run(command, env, timeout_s, ROW_PREFIX)
@@ -140,7 +141,7 @@ def main() -> None:
     )
     parser.add_argument("--timeout", type=int, default=240, help="seconds allowed per variant")
     parser.add_argument("--quick", action="store_true", help="tiny sizes, for a CPU check")
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    parser.add_argument("--out", default=os.path.join(RESULTS))
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--variant", default="baseline", help=argparse.SUPPRESS)
     args = parser.parse_args()

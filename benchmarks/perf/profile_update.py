@@ -1,8 +1,8 @@
 """Where the pure update's time goes on the device: one profiled scan, kernel by kernel.
 
-    python benchmarks/profile_update.py                 # batch 256, hidden 256x256, Ant's sizes
-    python benchmarks/profile_update.py --batch-size 512 --top 30
-    python benchmarks/profile_update.py --quick         # small sizes, to check the script on a CPU
+    python benchmarks/perf/profile_update.py                 # batch 256, hidden 256x256, Ant's sizes
+    python benchmarks/perf/profile_update.py --batch-size 512 --top 30
+    python benchmarks/perf/profile_update.py --quick         # small sizes, to check the script on a CPU
 
 Runs a compiled `lax.scan` of `--updates` pure updates once under JAX's profiler (a Perfetto trace,
 plain JSON) and reads back the device's own events: every kernel and copy with its duration. Per
@@ -25,7 +25,7 @@ import time
 
 import jax
 
-from benchmarks.common import commit, device_name, scanned_updates, write_rows
+from benchmarks.common import RESULTS, commit, device_name, scanned_updates, write_rows
 from sac_jax.config import SACConfig
 
 
@@ -135,7 +135,7 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=200, help="updates in the profiled scan")
     parser.add_argument("--top", type=int, default=20, help="kernels listed, the dearest first")
     parser.add_argument("--quick", action="store_true", help="small sizes, for a CPU check")
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    parser.add_argument("--out", default=os.path.join(RESULTS))
     args = parser.parse_args()
     updates = 10 if args.quick else args.updates
     config = dataclasses.replace(SACConfig(), hidden_sizes=tuple(args.hidden), batch_size=args.batch_size)

@@ -2,8 +2,8 @@
 wall times (its section 4.1: 18, 11 and 8 hours for hidden sizes 256, 128, 64; section 5.2: SELU
 about 50% slower than ReLU).
 
-    python benchmarks/variant_cost.py --env halfcheetah
-    python benchmarks/variant_cost.py --env ant --studies hidden_size activation --updates 2000
+    python benchmarks/perf/variant_cost.py --env halfcheetah
+    python benchmarks/perf/variant_cost.py --env ant --studies hidden_size activation --updates 2000
 
 For each variant of each study (those that change the networks or the optimiser), the pure update
 at the base setting's batch size and the task's observation and action sizes: updates/s of a
@@ -22,8 +22,8 @@ import os
 import jax
 
 import envs
-from benchmarks.ablations import STUDIES, variant_config
-from benchmarks.common import commit, device_name, median_time, scanned_updates, write_rows
+from benchmarks.common import RESULTS, commit, device_name, median_time, scanned_updates, write_rows
+from benchmarks.studies.ablations import STUDIES, variant_config
 from sac_jax import presets
 
 NETWORK_STUDIES = ("hidden_size", "activation", "optimizer")
@@ -42,7 +42,7 @@ def main() -> None:
     parser.add_argument("--base", default="report", choices=sorted(presets.SETTINGS))
     parser.add_argument("--studies", nargs="+", default=list(NETWORK_STUDIES), choices=NETWORK_STUDIES)
     parser.add_argument("--updates", type=int, default=1000)
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    parser.add_argument("--out", default=os.path.join(RESULTS))
     args = parser.parse_args()
     envs.check_name(args.env)
     base = presets.named(args.base, args.env)

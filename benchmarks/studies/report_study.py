@@ -1,10 +1,10 @@
 """The report's five studies (hidden size, replay size, optimizer, activation, time feature) as one
 compiled program per task: 8 variants x 3 seeds = 24 agents, trained together.
 
-    python benchmarks/report_study.py --env halfcheetah              # 3 seeds x 1M env steps each
-    python benchmarks/report_study.py --env halfcheetah --resume     # continue a stopped program
-    python benchmarks/report_study.py --env halfcheetah --collect    # only redraw figures and table
-    python benchmarks/report_study.py --env pendulum --quick         # tiny sizes: a CPU check
+    python benchmarks/studies/report_study.py --env halfcheetah              # 3 seeds x 1M env steps each
+    python benchmarks/studies/report_study.py --env halfcheetah --resume     # continue a stopped program
+    python benchmarks/studies/report_study.py --env halfcheetah --collect    # only redraw figures and table
+    python benchmarks/studies/report_study.py --env pendulum --quick         # tiny sizes: a CPU check
 
 The variants share the report's baseline (256 units, a ring of 1e6, Adam, ReLU, no time feature)
 and each changes one thing: 128 and 64 units, rings of 1e5 and 1e4, AMSGrad, SELU with LeCun-normal
@@ -35,8 +35,8 @@ import sys
 
 from rich.console import Console
 
-from benchmarks.ablations import curve_summary
-from benchmarks.common import commit, device_name
+from benchmarks.common import RESULTS, commit, device_name
+from benchmarks.studies.ablations import curve_summary
 from sac_jax import presets, run
 from sac_jax.config import TrainConfig
 from sac_jax.run import compile_cache
@@ -183,7 +183,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="tiny sizes, to check the path on a CPU")
     parser.add_argument("--resume", action="store_true", help="continue the stopped program")
     parser.add_argument("--collect", action="store_true", help="only redraw the figures and table")
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "report_study"))
+    parser.add_argument("--out", default=os.path.join(RESULTS, "report_study"))
     args, overrides = parser.parse_known_args()
     overrides = [a for a in overrides if a != "--"]
     study_dir = os.path.join(args.out, args.env)
@@ -220,12 +220,12 @@ def main() -> None:
     if result.stopped_by:
         print(
             f"the program stopped ({result.stopped_by}); continue it with: python "
-            f"benchmarks/report_study.py --env {args.env} --resume",
+            f"benchmarks/studies/report_study.py --env {args.env} --resume",
             file=sys.stderr,
         )
         sys.exit(3)
     shutil.rmtree(os.path.join(program_dir, "checkpoints"), ignore_errors=True)  # large; not a result
-    command = " ".join(["python benchmarks/report_study.py", *sys.argv[1:]]).replace(" --resume", "")
+    command = " ".join(["python benchmarks/studies/report_study.py", *sys.argv[1:]]).replace(" --resume", "")
     record = dict(device=device_name(), commit=commit(), command=command, seeds=args.seeds, quick=args.quick)
     with open(os.path.join(program_dir, "study.json"), "w") as f:
         json.dump(record, f, indent=2)

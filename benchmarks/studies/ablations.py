@@ -1,8 +1,8 @@
 """The report's analyses (its sections 4 and 5), rerun with this library.
 
-    python benchmarks/ablations.py --study hidden_size --env ant
-    python benchmarks/ablations.py --study buffer_size --env halfcheetah --steps 1000000 --seeds 3
-    python benchmarks/ablations.py --study optimizer --env pendulum --steps 3000 --seeds 2   # CPU check
+    python benchmarks/studies/ablations.py --study hidden_size --env ant
+    python benchmarks/studies/ablations.py --study buffer_size --env halfcheetah --steps 1000000 --seeds 3
+    python benchmarks/studies/ablations.py --study optimizer --env pendulum --steps 3000 --seeds 2  # CPU
 
 Studies and their variants (the report's, plus the buffer sampling it points to):
   hidden_size   64, 128, 256 units in both hidden layers
@@ -30,8 +30,8 @@ wall time, device, commit and the call's setting), the figure in the report's fo
 final returns and wall times. Prints the table last.
 
 A study can be split over several jobs (a GPU job of limited length, say):
-    python benchmarks/ablations.py --study hidden_size --env ant --variants 0 1 --jobs 2
-    python benchmarks/ablations.py --study hidden_size --env ant --variants 2
+    python benchmarks/studies/ablations.py --study hidden_size --env ant --variants 0 1 --jobs 2
+    python benchmarks/studies/ablations.py --study hidden_size --env ant --variants 2
 Each call trains only the variants it names (never one whose directory exists) and redraws the figure
 and table from every finished variant of the study; `--collect` only redraws (a variant directory
 copied in from another study, with "copied_from" added to its variant.json, is named so in the
@@ -57,7 +57,7 @@ import numpy as np
 from rich.console import Console
 
 import envs
-from benchmarks.common import commit, device_name
+from benchmarks.common import RESULTS, commit, device_name
 from sac_jax import presets, run
 from sac_jax.config import TrainConfig, to_dict
 from sac_jax.run import compile_cache
@@ -345,7 +345,7 @@ def main() -> None:
         help="train the buffer and optimizer studies' variants one program each, not in one shared program",
     )
     parser.add_argument("--collect", action="store_true", help="only redraw the figure and table")
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "ablations"))
+    parser.add_argument("--out", default=os.path.join(RESULTS, "ablations"))
     args, extra = parser.parse_known_args()
     extra = [a for a in extra if a != "--"]
     variants = STUDIES[args.study]

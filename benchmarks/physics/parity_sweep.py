@@ -1,8 +1,8 @@
 """How closely the project's MJX tasks follow Gymnasium v5 on MuJoCo C, over many action sequences.
 
-    python benchmarks/parity_sweep.py --tasks halfcheetah hopper --seeds 8
+    python benchmarks/physics/parity_sweep.py --tasks halfcheetah hopper --seeds 8
 
-For each task and action seed, benchmarks/gym_parity.py compares the two engines from three Gymnasium
+For each task and action seed, benchmarks/physics/gym_parity.py compares the two engines from three Gymnasium
 reset states and one state five steps before a termination (float64, CPU). Per run it records the
 largest synced error (one step from Gymnasium's exact state, at every step), the largest free error
 (the project's env running on its own) and the largest drift of Gymnasium against itself started
@@ -19,9 +19,11 @@ import os
 import sys
 import time
 
+from benchmarks.common import RESULTS
+
 os.environ["JAX_ENABLE_X64"] = "1"  # before jax is imported, as in the parity tests
 
-from benchmarks import gym_parity  # noqa: E402 (after JAX_ENABLE_X64)
+from benchmarks.physics import gym_parity  # noqa: E402 (after JAX_ENABLE_X64)
 
 COLUMNS = (
     "synced_obs",
@@ -69,9 +71,7 @@ def main() -> None:
     parser.add_argument(
         "--project-solver", action="store_true", help="give Gymnasium's model the project's solver (Humanoid)"
     )
-    parser.add_argument(
-        "--out", default=os.path.join(os.path.dirname(__file__), "results", "parity", "sweep.json")
-    )
+    parser.add_argument("--out", default=os.path.join(RESULTS, "parity", "sweep.json"))
     args = parser.parse_args()
     if args.seeds < 1 or args.steps < 1:
         parser.error("--seeds and --steps must be at least 1")

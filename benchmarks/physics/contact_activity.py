@@ -1,7 +1,7 @@
 """Which of a task's candidate contacts ever carry force: the data behind contact filtering.
 
-    python benchmarks/contact_activity.py --task ant
-    python benchmarks/contact_activity.py --task ant --policy runs/ant-20261214-010000
+    python benchmarks/physics/contact_activity.py --task ant
+    python benchmarks/physics/contact_activity.py --task ant --policy runs/ant-20261214-010000
 
 MJX computes every candidate contact of the model in every solve, active or not, and each one adds
 rows to the constraint solver (four per contact for a pyramidal cone of dimension 3). Gymnasium's Ant
@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 
 import envs
-from benchmarks.common import commit, device_name
+from benchmarks.common import RESULTS, commit, device_name
 from envs import wrappers
 
 
@@ -62,7 +62,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1000, help="env steps per environment")
     parser.add_argument("--policy", metavar="RUN_DIR", help="act with this run's trained policy")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    parser.add_argument("--out", default=os.path.join(RESULTS))
     args = parser.parse_args()
 
     env = envs.make(args.task)

@@ -1,7 +1,7 @@
 """Episode statistics of a project task and its Gymnasium v5 original under the same fixed policies.
 
-    python benchmarks/gym_statistics.py ant --episodes 32
-    python benchmarks/gym_statistics.py ant --episodes 32 --policy runs/ant-20261213-101500
+    python benchmarks/physics/gym_statistics.py ant --episodes 32
+    python benchmarks/physics/gym_statistics.py ant --episodes 32 --policy runs/ant-20261213-101500
 
 Where contacts make trajectories diverge step by step (Ant, Humanoid), the distributions must still
 agree: this runs full episodes (1,000-step limit) of a uniform random policy and of an open-loop

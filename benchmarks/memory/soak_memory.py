@@ -4,8 +4,8 @@ the change of each quantity from the first row after the first chunk to the last
 first row measured after the first checkpoint (when the run directory's config.json says where it
 was) to the last row.
 
-    python benchmarks/soak_memory.py runs/soak             # a run directory
-    python benchmarks/soak_memory.py runs/soak/system.csv  # or the file itself
+    python benchmarks/memory/soak_memory.py runs/soak             # a run directory
+    python benchmarks/memory/soak_memory.py runs/soak/system.csv  # or the file itself
 
 A fused run logs a row when an evaluation is over, some chunks after the env step the row is
 labelled with; `wall_time` is when it was measured. The first row measures the process before the

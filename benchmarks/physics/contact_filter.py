@@ -1,8 +1,8 @@
 """What dropping the Ant's hip-capsule floor contacts (`envs.make("ant", hip_contacts=False)`)
 changes in its trajectories and saves in its step time.
 
-    python benchmarks/contact_filter.py
-    python benchmarks/contact_filter.py --policy runs/ant-20261214-010000 --batch 1024
+    python benchmarks/physics/contact_filter.py
+    python benchmarks/physics/contact_filter.py --policy runs/ant-20261214-010000 --batch 1024
 
 States are visited by the full model (uniform random actions, or a trained run's deterministic
 policy). From each, both models are set to the same (qpos, qvel) with `reset_to` and take the same
@@ -25,8 +25,8 @@ import numpy as np
 from mujoco import mjx
 
 import envs
-from benchmarks.common import commit, device_name
-from benchmarks.solver_options import step_seconds
+from benchmarks.common import RESULTS, commit, device_name
+from benchmarks.physics.solver_options import step_seconds
 from envs import wrappers
 
 
@@ -88,7 +88,7 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=64, help="batch of the timed step")
     parser.add_argument("--policy", metavar="RUN_DIR", help="visit and follow with this run's policy")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    parser.add_argument("--out", default=os.path.join(RESULTS))
     args = parser.parse_args()
 
     full, filtered = envs.make("ant"), envs.make("ant", hip_contacts=False)

@@ -3,8 +3,8 @@ initialisation: how far its pre-tanh mean reaches, how many action components st
 where its log-std starts. The observations come from one episode of uniform random actions, the
 states the first evaluations and the random start steps visit.
 
-    python benchmarks/initial_policy.py --env halfcheetah --seeds 3
-    python benchmarks/initial_policy.py --env ant --steps 500 --seeds 1
+    python benchmarks/studies/initial_policy.py --env halfcheetah --seeds 3
+    python benchmarks/studies/initial_policy.py --env ant --steps 500 --seeds 1
 
 Prints a Markdown table, one row per activation, initialisation and seed. The actor is built as
 train.py builds it (the default SACConfig with the activation and init changed); observations are

@@ -1,10 +1,10 @@
 """Environment steps/s of the project's MJX tasks at 1,024, 4,096 and 16,384 parallel environments,
 with Brax's MJX Ant beside the project's Ant in the same process.
 
-    python benchmarks/env_throughput.py                       # every task, every batch size
-    python benchmarks/env_throughput.py --tasks ant brax-ant --batches 1024
-    python benchmarks/env_throughput.py --tasks ant --resets ended every   # what a reset costs
-    python benchmarks/env_throughput.py --compile-threads 3   # three rows compile at once
+    python benchmarks/perf/env_throughput.py                       # every task, every batch size
+    python benchmarks/perf/env_throughput.py --tasks ant brax-ant --batches 1024
+    python benchmarks/perf/env_throughput.py --tasks ant --resets ended every   # what a reset costs
+    python benchmarks/perf/env_throughput.py --compile-threads 3   # three rows compile at once
 
 Each measurement compiles a `lax.scan` of 100 auto-resetting steps with random actions in [-1, 1]
 (rescaled to the control range), runs it once to warm up, then times 3 runs. On a GPU a row's compile
@@ -36,6 +36,7 @@ import jax
 from mujoco import mjx
 
 import envs
+from benchmarks.common import RESULTS
 from envs import wrappers
 
 TASKS = [
@@ -199,7 +200,7 @@ def main() -> None:
         default=1,
         help="rows compiled at once (XLA compiles outside the GIL); each group is timed after it compiled",
     )
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    parser.add_argument("--out", default=os.path.join(RESULTS))
     args = parser.parse_args()
     if args.compile_threads < 1:
         parser.error(f"--compile-threads is {args.compile_threads}; give 1 or more")

@@ -1,8 +1,8 @@
 """Weak and strong scaling of the full training loop over the devices of one host (data mode).
 
-    python benchmarks/scaling.py                             # Ant, 1, 2, 4, 8 devices (those visible)
-    python benchmarks/scaling.py --modes weak --counts 1 8   # fewer compiles, for a short job
-    XLA_FLAGS=--xla_force_host_platform_device_count=4 python benchmarks/scaling.py --quick --counts 1 4
+    python benchmarks/perf/scaling.py                             # Ant, 1, 2, 4, 8 devices (those visible)
+    python benchmarks/perf/scaling.py --modes weak --counts 1 8   # fewer compiles, for a short job
+    XLA_FLAGS=--xla_force_host_platform_device_count=4 python benchmarks/perf/scaling.py --quick --counts 1 4
 
 Every row trains the loop of `train.py` data-parallel (`--device-mode data`): each device steps its
 share of the envs into its own replay shard and samples its share of every update's batch, and the
@@ -31,8 +31,8 @@ import sys
 import jax
 
 import envs
-from benchmarks.common import commit, device_name, write_rows
-from benchmarks.throughput import BRAX_SETTING, ours_config, time_chunks
+from benchmarks.common import RESULTS, commit, device_name, write_rows
+from benchmarks.perf.throughput import BRAX_SETTING, ours_config, time_chunks
 from sac_jax.config import TrainConfig
 from sac_jax.loop.trainer import make_trainer
 from sac_jax.validation import ConfigError, validate
@@ -111,7 +111,7 @@ def main() -> None:
     parser.add_argument("--chunks", type=int, default=3, help="timed chunks per row")
     parser.add_argument("--chunk-steps", type=int, help="batched env steps per chunk (default 200)")
     parser.add_argument("--quick", action="store_true", help="tiny sizes on the pendulum, for a CPU check")
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    parser.add_argument("--out", default=os.path.join(RESULTS))
     args = parser.parse_args()
 
     visible = jax.device_count()

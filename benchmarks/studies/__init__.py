@@ -1,0 +1,1 @@
+"""What learns best: the report's studies and the project's own, as compiled programs."""
