@@ -5,7 +5,7 @@ observation layout, reward terms and weights, healthy ranges and termination, re
 1,000-step time limit is applied by `envs.wrappers.TimeLimit` (the training loop's episode_length).
 
 Known differences from MuJoCo's C engine (mujoco and mujoco-mjx 4.1.0), measured in
-tests/test_gym_parity.py and benchmarks/parity_sweep.py (on 4.2.0 the parity tests pass unchanged
+tests/test_gym_parity.py and benchmarks/physics/parity_sweep.py (on 4.2.0 the parity tests pass unchanged
 and the sweep's first two action seeds give the same errors to the last digit; RESULTS.md):
 - Ant, Humanoid: MJX's plane-capsule contact frame is replaced by C's (`envs.mjx_contacts`); with it
   the first step's accelerations agree with C to ~1e-13 in float64.
@@ -107,8 +107,8 @@ class Ant(MjxEnv):
     torso to each hip): 8 of the 25 candidate contacts and 32 of the 108 constraint rows MJX
     builds in every solve, active or not. Beyond float32 rounding (the solver sums fewer rows) it
     changes the physics only in states where a hip is within its contact margin of the floor,
-    which random actions never reached (benchmarks/contact_activity.py);
-    benchmarks/contact_filter.py measures what it changes and saves. Off by default: Gymnasium
+    which random actions never reached (benchmarks/physics/contact_activity.py);
+    benchmarks/physics/contact_filter.py measures what it changes and saves. Off by default: Gymnasium
     keeps these contacts.
     """
 

@@ -49,7 +49,7 @@ class MjxEnv(Env):
     # time; MJX runs the line search as a scan of exactly `ls_iterations` steps, and under vmap
     # runs the Newton loop until the slowest environment has converged. On Ant's visited states
     # (576 of them) 10 and 4 give bit-identical steps to 100 and 50 in float32, as do 10 and 3 on
-    # the 480 where they were tried (benchmarks/solver_options.py); fewer Newton iterations do
+    # the 480 where they were tried (benchmarks/physics/solver_options.py); fewer Newton iterations do
     # not (6 and 6: relative velocity errors up to 2e-4; 4 and 8: 4e-3), nor 2 line-search steps
     # (1e-7). The step parity tests against Gymnasium hold with 10 and 4 in float64 for every task.
     max_solver_iterations: int = 10
