@@ -25,7 +25,11 @@ def _fail(message: str, status: int = 2) -> None:
 
 
 def _one_line(tyro_output: str) -> str:
-    """The message of tyro's boxed parse error, on one line ('Perhaps you meant' folded in)."""
+    """The message of tyro's boxed parse error, on one line ('Perhaps you meant' folded in); a
+    value outside a flag's choices worded as validation words it."""
+    choice = _unknown_choice(tyro_output)
+    if choice:
+        return choice
     lines = [line.strip(" │╭╮╰╯") for line in tyro_output.splitlines()]
     lines = [line for line in lines if line.strip("─-")]
     message = lines[1] if len(lines) > 1 else (lines[0] if lines else "invalid command line")
@@ -33,6 +37,17 @@ def _one_line(tyro_output: str) -> str:
         guess = lines[lines.index("Perhaps you meant:") + 1].split()[0]
         message += f"; did you mean {guess}?"
     return f"{message} (see python train.py --help)"
+
+
+def _unknown_choice(tyro_output: str) -> str | None:
+    import re
+
+    from sac_jax.config import choice_flags, unknown_choice
+
+    text = " ".join(line.strip(" │╭╮╰╯") for line in tyro_output.splitlines())
+    match = re.search(r"invalid choice '([^']*)' for argument '--([\w-]+)'", text)
+    kind = choice_flags().get(match.group(2)) if match else None
+    return unknown_choice(match.group(2), match.group(1), kind) if kind else None
 
 
 def _parse_config(argv: list[str], default):

@@ -8,22 +8,63 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import NamedTuple
+import typing
+from typing import Literal, NamedTuple
+
+# The allowed values of the config's choices, in one place: the command line (tyro) offers them,
+# validation checks a config built in code or read from config.json against them, and the core's
+# tables (networks.ACTIVATIONS, agent.OPTIMIZERS, ...) are keyed by them (tests/test_presets.py).
+Algorithm = Literal["twin_q", "value"]
+Activation = Literal["relu", "selu", "elu", "gelu", "silu", "tanh"]
+Init = Literal["fanin", "report", "flax"]
+LogStdMode = Literal["clip", "tanh"]
+Optimizer = Literal["adam", "amsgrad"]
+MatmulPrecision = Literal["highest", "tensorfloat32", "bfloat16", "default"]
+ReplaySampling = Literal["uniform", "ere", "per"]
+DeviceMode = Literal["data", "seeds"]
+
+
+def choices(kind) -> tuple[str, ...]:
+    """The values of one of the Literal types above."""
+    return typing.get_args(kind)
+
+
+def one_of(kind) -> str:
+    """'a, b or c': the values of a Literal type, as an error message offers them."""
+    values = choices(kind)
+    return values[0] if len(values) == 1 else f"{', '.join(values[:-1])} or {values[-1]}"
+
+
+def unknown_choice(flag: str, value: str, kind) -> str:
+    """The one-line refusal of a value outside a Literal type's choices, wherever it is found: by
+    validation (a config built in code, or config.json) or by the command line's parser."""
+    return f"--{flag} {value!r} is unknown; use {one_of(kind)}"
+
+
+def choice_flags() -> dict[str, object]:
+    """Every command-line flag whose values are one of the Literal types above -> that type."""
+    found = {}
+    for cls in (TrainConfig, SACConfig):
+        for name, hint in typing.get_type_hints(cls).items():
+            for kind in (hint, *typing.get_args(hint)):  # X, X | None, tuple[X, ...]
+                if typing.get_origin(kind) is Literal:
+                    found[name.replace("_", "-")] = kind
+    return found
 
 
 @dataclasses.dataclass(frozen=True)
 class SACConfig:
     """Soft Actor-Critic: networks, losses and optimisers."""
 
-    algorithm: str = "twin_q"
+    algorithm: Algorithm = "twin_q"
     """'twin_q': SAC with a clipped double-Q target from target critics (the SAC v2 paper, Spinning
     Up today). 'value': the original SAC with a state-value network V and its Polyak target, which
     the report implements (Q targets r + gamma V'(s'), V target min_i Q_i(s, a~) - alpha log pi)."""
     hidden_sizes: tuple[int, ...] = (256, 256)
     """Widths of the hidden layers of the policy and of each critic."""
-    activation: str = "relu"
+    activation: Activation = "relu"
     """Hidden-layer activation: relu, selu, elu, gelu, silu or tanh."""
-    init: str = "fanin"
+    init: Init = "fanin"
     """Weight initialisation: 'fanin' (uniform +-1/sqrt(fan_in), small uniform last layers; report
     section 3.3), 'report' (the report's code exactly: hidden weights uniform +-1/sqrt(width),
     hidden biases 0.1, last layers uniform +-3e-3 for Q and V and +-1e-3 for the policy) or 'flax'
@@ -32,9 +73,9 @@ class SACConfig:
     """Apply LayerNorm after every hidden layer of the critics."""
     n_critics: int = 2
     """Number of Q networks; the target takes the minimum over all of them."""
-    log_std_mode: str = "clip"
+    log_std_mode: LogStdMode = "clip"
     """How the policy's log-std is kept in [-20, 2]: 'clip' or 'tanh' (smooth rescaling)."""
-    optimizer: str = "adam"
+    optimizer: Optimizer = "adam"
     """Optimiser for every network: 'adam' or 'amsgrad'."""
     flatten_optimizer: bool = False
     """Run each network's optimiser on one flat vector of all its parameters (optax.flatten): the
@@ -73,7 +114,7 @@ class SACConfig:
     leaves them unbounded. A dimension that stayed constant through the warm-up (a contact force
     that never fired) has a std near zero, so its first non-zero value would otherwise reach the
     networks scaled by up to 1e6."""
-    matmul_precision: str | None = None
+    matmul_precision: MatmulPrecision | None = None
     """Precision of the networks' matmuls in the update and the policy: 'highest' (full float32),
     'tensorfloat32', 'bfloat16' or 'default' (JAX's fastest for float32 on the device: TF32 on
     recent NVIDIA GPUs). None keeps JAX's own setting (JAX_DEFAULT_MATMUL_PRECISION). The
@@ -109,7 +150,7 @@ class TrainConfig:
     buffer_sizes[v] transitions and seeded with seed + s, so that it learns as in a run of its own
     with that buffer_size, up to float rounding. Every agent's arrays take buffer_size rows, which
     must be the largest."""
-    optimizers: tuple[str, ...] = ()
+    optimizers: tuple[Optimizer, ...] = ()
     """Optimizers of variants trained in one program (the report's optimizer study): 'adam' and/or
     'amsgrad', agent v * num_seeds + s using optimizers[v] for its three optimisers and seeded with
     seed + s (see sac_jax/core/optimizers.py); sac.optimizer is then unused. Not with buffer_sizes."""
@@ -120,7 +161,7 @@ class TrainConfig:
     time_feature (on/off); e.g. `base hidden=128 activation=selu,init=flax time_feature=on`. Agent
     v * num_seeds + s is variant v seeded with seed + s and computes what that variant trained alone
     computes, up to float rounding (see sac_jax/loop/study.py). Not with buffer_sizes or optimizers."""
-    replay_sampling: str = "uniform"
+    replay_sampling: ReplaySampling = "uniform"
     """How updates sample the replay: 'uniform', 'ere' (emphasise recent experience, see
     sac_jax/core/sampling.py) or 'per' (proportional prioritised replay, see sac_jax/core/priority.py)."""
     ere_eta: float = 0.996
@@ -166,7 +207,7 @@ class TrainConfig:
     devices: int | None = None
     """Devices to train on: None uses every device (of every process, under jax.distributed); 1 is
     the single-device program."""
-    device_mode: str = "data"
+    device_mode: DeviceMode = "data"
     """How several devices share the run: 'data' (each device steps num_envs/N envs, keeps
     buffer_size/N transitions and samples batch_size/N rows per update; gradients are averaged, so
     every device holds the same agents) or 'seeds' (the num_seeds independent agents are split

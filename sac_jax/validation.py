@@ -8,9 +8,20 @@ import os
 import jax
 
 import envs
-from sac_jax.config import TrainConfig, make_schedule
-from sac_jax.core.agent import MATMUL_PRECISIONS, OPTIMIZERS
-from sac_jax.core.networks import ACTIVATIONS, INITS
+from sac_jax.config import (
+    Activation,
+    Algorithm,
+    DeviceMode,
+    Init,
+    LogStdMode,
+    MatmulPrecision,
+    Optimizer,
+    ReplaySampling,
+    TrainConfig,
+    choices,
+    make_schedule,
+    unknown_choice,
+)
 from sac_jax.errors import INT32_MAX, ConfigError
 from sac_jax.loop import study
 
@@ -24,6 +35,13 @@ def _positive_int(name: str, value: int) -> None:
 def _at_most_int32(name: str, value: int) -> None:
     if value > INT32_MAX:
         raise ConfigError(f"--{name} {value} is out of range; use at most {INT32_MAX:,} (2**31 - 1)")
+
+
+def _check_choice(flag: str, value: str, kind) -> None:
+    """`value` is one of the Literal type `kind`'s values (sac_jax/config.py); train.py words
+    tyro's refusal of a command-line value the same way (`config.unknown_choice`)."""
+    if value not in choices(kind):
+        raise ConfigError(unknown_choice(flag, value, kind))
 
 
 def _finite_positive(name: str, value: float) -> None:
@@ -58,8 +76,7 @@ def validate(config: TrainConfig) -> None:
         if not isinstance(value, int) or value < 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be an integer >= 0, got {value!r}")
         _at_most_int32(name.replace("_", "-"), value)
-    if config.replay_sampling not in ("uniform", "ere", "per"):
-        raise ConfigError(f"--replay-sampling {config.replay_sampling!r} is unknown; use uniform, ere or per")
+    _check_choice("replay-sampling", config.replay_sampling, ReplaySampling)
     if not (math.isfinite(config.ere_eta) and 0 < config.ere_eta <= 1):
         raise ConfigError(f"--ere-eta must be in (0, 1], got {config.ere_eta!r}")
     for name in ("per_alpha", "per_beta"):
@@ -74,17 +91,12 @@ def validate(config: TrainConfig) -> None:
         raise ConfigError(f"--hidden-sizes must be one or more positive widths, got {sac.hidden_sizes!r}")
     for width in sac.hidden_sizes:
         _at_most_int32("hidden-sizes", width)
-    if sac.activation not in ACTIVATIONS:
-        raise ConfigError(f"--activation {sac.activation!r} is unknown; use one of {', '.join(ACTIVATIONS)}")
-    if sac.init not in INITS:
-        raise ConfigError(f"--init {sac.init!r} is unknown; use one of {', '.join(INITS)}")
-    if sac.optimizer not in OPTIMIZERS:
-        raise ConfigError(f"--optimizer {sac.optimizer!r} is unknown; use one of {', '.join(OPTIMIZERS)}")
-    if sac.matmul_precision is not None and sac.matmul_precision not in MATMUL_PRECISIONS:
-        choices = ", ".join(MATMUL_PRECISIONS)
-        raise ConfigError(f"--matmul-precision {sac.matmul_precision!r} is unknown; use one of {choices}")
-    if sac.algorithm not in ("twin_q", "value"):
-        raise ConfigError(f"--algorithm {sac.algorithm!r} is unknown; use twin_q or value")
+    _check_choice("activation", sac.activation, Activation)
+    _check_choice("init", sac.init, Init)
+    _check_choice("optimizer", sac.optimizer, Optimizer)
+    if sac.matmul_precision is not None:
+        _check_choice("matmul-precision", sac.matmul_precision, MatmulPrecision)
+    _check_choice("algorithm", sac.algorithm, Algorithm)
     if sac.shared_actor_forward and sac.algorithm != "twin_q":
         raise ConfigError(
             "--shared-actor-forward applies to --algorithm twin_q only (the value variant's target "
@@ -92,8 +104,7 @@ def validate(config: TrainConfig) -> None:
         )
     if not (math.isfinite(sac.policy_l2) and sac.policy_l2 >= 0):
         raise ConfigError(f"--policy-l2 must be finite and >= 0, got {sac.policy_l2!r}")
-    if sac.log_std_mode not in ("clip", "tanh"):
-        raise ConfigError(f"--log-std-mode {sac.log_std_mode!r} is unknown; use clip or tanh")
+    _check_choice("log-std-mode", sac.log_std_mode, LogStdMode)
     for name in ("actor_lr", "critic_lr", "alpha_lr"):
         _finite_positive(name.replace("_", "-"), getattr(sac, name))
     if not (math.isfinite(sac.discount) and 0 < sac.discount <= 1):
@@ -189,7 +200,7 @@ def _check_optimizers(config: TrainConfig) -> None:
         return
     if config.buffer_sizes:
         raise ConfigError("--optimizers and --buffer-sizes cannot be combined; pass one of them per run")
-    if any(n not in ("adam", "amsgrad") for n in names) or len(set(names)) != len(names):
+    if any(n not in choices(Optimizer) for n in names) or len(set(names)) != len(names):
         raise ConfigError(f"--optimizers must be distinct names of adam and amsgrad, got {' '.join(names)}")
 
 
@@ -231,10 +242,10 @@ def _check_variant_specs(config: TrainConfig) -> None:
                 f"{flag} {spec}: a program chooses between --activation {sac.activation} and selu per "
                 "agent; use one of those two"
             )
-        if variant.sac.optimizer not in OPTIMIZERS:
-            raise ConfigError(f"{flag} {spec}: optimizer must be one of {', '.join(OPTIMIZERS)}")
-        if variant.sac.init not in INITS:
-            raise ConfigError(f"{flag} {spec}: init must be one of {', '.join(INITS)}")
+        if variant.sac.optimizer not in choices(Optimizer):
+            raise ConfigError(f"{flag} {spec}: optimizer must be one of {', '.join(choices(Optimizer))}")
+        if variant.sac.init not in choices(Init):
+            raise ConfigError(f"{flag} {spec}: init must be one of {', '.join(choices(Init))}")
         if variant.buffer_size > config.buffer_size:
             raise ConfigError(
                 f"{flag} {spec}: larger than --buffer-size {config.buffer_size}, which every agent's "
@@ -281,8 +292,7 @@ def device_count(config: TrainConfig) -> int:
 
 def check_devices(config: TrainConfig) -> None:
     """--devices and --device-mode, and the sizes that must split evenly across the devices."""
-    if config.device_mode not in ("data", "seeds"):
-        raise ConfigError(f"--device-mode {config.device_mode!r} is unknown; use data or seeds")
+    _check_choice("device-mode", config.device_mode, DeviceMode)
     if config.devices is not None:
         _positive_int("devices", config.devices)
         if config.devices > jax.device_count():

@@ -49,3 +49,18 @@ def test_time_to_return_reads_the_first_row_at_the_target(tmp_path):
     # A fused run's evaluation ends after the agent's row time: system.csv says when.
     (tmp_path / "system.csv").write_text("env_steps,wall_time\n1000,31.5\n2000,42.0\n3000,50.0\n")
     assert first_reaching(str(progress), -300)[0] == dict(env_steps=2000, wall_time=20.0, known_s=42.0)
+
+
+def test_the_cores_tables_are_keyed_by_the_configs_choices():
+    """config.py's Literal types are the one list of each choice: the command line offers them,
+    validation checks them, and the core's tables implement exactly them."""
+    from sac_jax import config
+    from sac_jax.core import agent, networks
+
+    assert tuple(networks.ACTIVATIONS) == config.choices(config.Activation)
+    assert tuple(agent.OPTIMIZERS) == config.choices(config.Optimizer)
+    assert networks.INITS == config.choices(config.Init)
+    assert agent.MATMUL_PRECISIONS == config.choices(config.MatmulPrecision)
+    flags = config.choice_flags()
+    assert flags["activation"] is config.Activation and flags["optimizers"] is config.Optimizer
+    assert flags["matmul-precision"] is config.MatmulPrecision and "env" not in flags

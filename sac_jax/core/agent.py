@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from sac_jax.config import SACConfig
+from sac_jax.config import MatmulPrecision, SACConfig, choices
 from sac_jax.core import distributions, normalizer, update_steps
 from sac_jax.core.networks import Actor, Critic, Value
 from sac_jax.core.optimizers import adam_or_amsgrad
@@ -20,7 +20,7 @@ from sac_jax.core.update_steps import Metrics, UpdateParts
 from sac_jax.core.value_update import value_update
 
 # SACConfig.matmul_precision's choices (each a name jax.default_matmul_precision takes).
-MATMUL_PRECISIONS = ("highest", "tensorfloat32", "bfloat16", "default")
+MATMUL_PRECISIONS = choices(MatmulPrecision)
 OPTIMIZERS: dict[str, Callable[[float], optax.GradientTransformation]] = {
     "adam": optax.adam,
     "amsgrad": optax.amsgrad,

@@ -12,6 +12,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from sac_jax.config import Init, choices
 from sac_jax.core import distributions
 
 ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
@@ -22,7 +23,7 @@ ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
     "silu": nn.silu,
     "tanh": nn.tanh,
 }
-INITS = ("fanin", "report", "flax")
+INITS = choices(Init)
 # The small uniform range of the last layers in the SAC reference code: the first Q estimates and
 # pre-tanh means sit near zero.
 LAST_LAYER_SCALE = 3e-3

@@ -64,6 +64,8 @@ def type_problem(data, cls: type = TrainConfig, prefix: str = "") -> str | None:
 
 
 def _fits(value, hint) -> bool:
+    if typing.get_origin(hint) is typing.Literal:  # its value is validation's to check, by name
+        return isinstance(value, str)
     if typing.get_origin(hint) in (types.UnionType, typing.Union):
         return any(_fits(value, option) for option in typing.get_args(hint))
     if typing.get_origin(hint) is tuple:
@@ -78,6 +80,8 @@ def _fits(value, hint) -> bool:
 
 
 def _expected(hint) -> str:
+    if typing.get_origin(hint) is typing.Literal:
+        return "a string"
     if typing.get_origin(hint) in (types.UnionType, typing.Union):
         return " or ".join(_expected(option) for option in typing.get_args(hint))
     if typing.get_origin(hint) is tuple:
