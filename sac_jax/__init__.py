@@ -2,33 +2,34 @@
 
 The pure update is the core: `make_update(config, obs_size, action_size)` returns
 `update(state, batch, key) -> (state, metrics)`; `make_agent` also gives `init` and the policies.
+The names below load on first use, so that a module deep in the package (a checkpoint reader, the
+plotting) imports neither the agent nor the environments by being in it.
 """
 
-from sac_jax.config import SACConfig, TrainConfig
-from sac_jax.core.agent import Agent, SACState, make_agent, make_update
-from sac_jax.core.replay import Transition
+from __future__ import annotations
 
-__all__ = [
-    "Agent",
-    "SACConfig",
-    "SACState",
-    "TrainConfig",
-    "Transition",
-    "export_policy",
-    "load_policy",
-    "make_agent",
-    "make_update",
-]
+import importlib
+
+_NAMES = {
+    "Agent": "sac_jax.core.agent",
+    "SACState": "sac_jax.core.agent",
+    "make_agent": "sac_jax.core.agent",
+    "make_update": "sac_jax.core.agent",
+    "SACConfig": "sac_jax.config",
+    "TrainConfig": "sac_jax.config",
+    "Transition": "sac_jax.core.replay",
+    "load_policy": "sac_jax.tools.policy",  # needs the environments (MuJoCo)
+    "export_policy": "sac_jax.tools.export",
+}
+
+__all__ = sorted(_NAMES)
 
 
 def __getattr__(name: str):
-    # load_policy and export_policy need the environments (MuJoCo); importing sac_jax alone should not.
-    if name == "load_policy":
-        from sac_jax.tools.policy import load_policy
-
-        return load_policy
-    if name == "export_policy":
-        from sac_jax.tools.export import export_policy
-
-        return export_policy
+    if name in _NAMES:
+        return getattr(importlib.import_module(_NAMES[name]), name)
     raise AttributeError(f"module 'sac_jax' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_NAMES})

@@ -64,7 +64,7 @@ def upward_imports(module: str, path: str) -> list[str]:
 
 @pytest.mark.parametrize("module, path", list(modules()), ids=[m for m, _ in modules()])
 def test_a_module_imports_nothing_from_a_layer_above_its_own(module, path):
-    if module == "sac_jax":  # the package's API: the core's agent, lazily the tools' load_policy
+    if module == "sac_jax":  # the package's API names, each loaded from its layer on first use
         return
     assert upward_imports(module, path) == []
 
