@@ -78,3 +78,25 @@ def test_the_environments_import_nothing_of_sac_jax():
     paths = [os.path.join(d, f) for d, _, files in os.walk(folder) for f in files if f.endswith(".py")]
     assert paths
     assert [(p, n) for p in paths for n in imports(p) if n.split(".")[0] == "sac_jax"] == []
+
+
+def test_no_two_modules_import_each_other_even_through_a_chain():
+    """No import cycle, counting every import in a file (lazy and type-only ones too)."""
+    found = dict(modules())
+    graph = {m: {n for n in imports(p) if n in found and n not in (m, "sac_jax")} for m, p in found.items()}
+    state: dict[str, str] = {}
+    cycles = []
+
+    def visit(module: str, path: list[str]) -> None:
+        state[module] = "open"
+        for other in sorted(graph[module]):
+            if state.get(other) == "open":
+                cycles.append([*path[path.index(other) :], other])
+            elif other not in state:
+                visit(other, [*path, other])
+        state[module] = "done"
+
+    for module in sorted(graph):
+        if module not in state:
+            visit(module, [module])
+    assert cycles == []

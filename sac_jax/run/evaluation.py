@@ -20,14 +20,32 @@ The hooks, in the order the driver calls them:
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import jax
 
 from sac_jax.run.fused_rows import FusedRows, json_metrics, metrics_from_json
 
-if TYPE_CHECKING:  # the driver owns its strategy; a type only, so no import cycle
-    from sac_jax.run.driver import ChunkDriver
+
+class ChunkDriver(Protocol):
+    """What a strategy uses of the chunk driver (sac_jax/run/driver.py), which owns it; a protocol
+    rather than an import, so the two modules do not import each other."""
+
+    config: Any
+    trainer: Any
+    schedule: Any
+    console: Any
+    logger: Any
+    carry: Any
+    chunk: int
+
+    def env_steps_after(self, chunk: int) -> int: ...
+    def elapsed(self) -> float: ...
+    def eval_keys(self, chunk: int) -> jax.Array: ...
+    def log_row(self, chunk, wall_time, returns, lengths, metrics, steps_per_sec) -> float: ...
+    def report(self, chunk: int, last_return: float, metrics: dict, rate: float) -> None: ...
+    def save(self, chunk: int, pending: dict | None = None) -> None: ...
+    def compile_chunk_ahead(self) -> None: ...
 
 
 class SeparateEvaluation:
