@@ -26,13 +26,13 @@ import argparse
 import dataclasses
 import os
 import subprocess
-import sys
 
 import jax
 
 import envs
 from benchmarks.common import RESULTS, commit, device_name, write_rows
 from benchmarks.perf.throughput import BRAX_SETTING, ours_config, time_chunks
+from sac_jax.cli import fail
 from sac_jax.config import TrainConfig
 from sac_jax.loop.trainer import make_trainer
 from sac_jax.validation import ConfigError, validate
@@ -87,11 +87,6 @@ def interconnect() -> str:
         return subprocess.check_output(["nvidia-smi", "topo", "-m"], text=True, timeout=30)
     except (OSError, subprocess.SubprocessError):
         return "unavailable (no nvidia-smi)"
-
-
-def fail(message: str) -> None:
-    print(f"error: {message}", file=sys.stderr)
-    sys.exit(2)
 
 
 def main() -> None:

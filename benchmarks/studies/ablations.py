@@ -59,6 +59,7 @@ from rich.console import Console
 import envs
 from benchmarks.common import RESULTS, commit, device_name
 from sac_jax import presets, run
+from sac_jax.cli import fail
 from sac_jax.config import TrainConfig, to_dict
 from sac_jax.run import compile_cache
 from sac_jax.run.plotting import plot_curves, read_curve
@@ -318,11 +319,6 @@ def collect(study_dir: str, study: str, env: str) -> list[dict]:
         f.write(f"{env}, {study}: {settings[0]}, on {devices}\n\n{markdown_table(rows)}\n")
         f.write("".join(f"\n{n}" for n in notes) + ("\n" if notes else ""))
     return rows
-
-
-def fail(message: str) -> None:
-    print(f"error: {message}", file=sys.stderr)
-    sys.exit(2)
 
 
 def main() -> None:

@@ -38,6 +38,7 @@ from rich.console import Console
 from benchmarks.common import RESULTS, commit, device_name
 from benchmarks.studies.ablations import curve_summary
 from sac_jax import presets, run
+from sac_jax.cli import fail
 from sac_jax.config import TrainConfig
 from sac_jax.run import compile_cache
 from sac_jax.run.plotting import plot_curves
@@ -167,11 +168,6 @@ def collect(study_dir: str, env: str, program_dir: str) -> str:
         f.write(f"{env}, the report's five studies in one program ({record['command']}, commit ")
         f.write(f"{record['commit']})\n\n{table}\n")
     return table
-
-
-def fail(message: str) -> None:
-    print(f"error: {message}", file=sys.stderr)
-    sys.exit(2)
 
 
 def main() -> None:
