@@ -27,7 +27,8 @@ __all__ = sorted(_NAMES)
 
 def __getattr__(name: str):
     if name in _NAMES:
-        return getattr(importlib.import_module(_NAMES[name]), name)
+        value = globals()[name] = getattr(importlib.import_module(_NAMES[name]), name)  # once
+        return value
     raise AttributeError(f"module 'sac_jax' has no attribute {name!r}")
 
 

@@ -31,5 +31,6 @@ __all__ = sorted(_NAMES)
 
 def __getattr__(name: str):
     if name in _NAMES:
-        return getattr(importlib.import_module(f"sac_jax.run.{_NAMES[name]}"), name)
+        value = globals()[name] = getattr(importlib.import_module(f"sac_jax.run.{_NAMES[name]}"), name)
+        return value
     raise AttributeError(f"module 'sac_jax.run' has no attribute {name!r}")
