@@ -138,3 +138,34 @@ def test_parts_that_train_the_same_seed_or_other_settings_are_refused(tmp_path):
     (other / "program-seed-2" / "config.json").write_text(json.dumps(changed))
     with pytest.raises(report_study.StudyError, match="other settings"):
         report_study.collect(str(other), "pendulum")
+
+
+def test_a_stopped_program_is_drawn_only_when_asked_and_says_where_it_stopped(tmp_path):
+    import pytest
+
+    study_dir = tmp_path / "pendulum"
+    _finished_program(study_dir, report_study.program_name(0, 2), 0, 2)
+    (study_dir / "program-seeds-0-1" / "study.json").unlink()  # stopped: no record yet
+    with pytest.raises(report_study.StudyError, match="no finished program"):
+        report_study.collect(str(study_dir), "pendulum")
+    table = report_study.collect(str(study_dir), "pendulum", stopped=True)
+    summary = json.loads((study_dir / "summary.json").read_text())
+    assert [r["final_mean"] for r in summary["rows"]] == [100 * v + 20.5 for v in range(8)]
+    assert summary["programs"][0]["stopped_at"] == 2000
+    assert "program-seeds-0-1 stopped at 2,000 env steps of 3," in table
+
+
+def test_bad_stop_flags_are_refused_on_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    for flags, says in (
+        (["--stop-after", "0"], "--stop-after 0: give the seconds"),
+        (["--stopped"], "--stopped goes with --collect"),
+    ):
+        command = [sys.executable, "benchmarks/studies/report_study.py", "--out", str(tmp_path), *flags]
+        result = subprocess.run(command, cwd=root, capture_output=True, text=True, timeout=120)
+        lines = result.stderr.strip().splitlines()
+        assert result.returncode != 0 and len(lines) == 1 and lines[0].startswith(f"error: {says}")
+        assert not os.listdir(tmp_path)

@@ -382,3 +382,29 @@ def test_a_checkpoint_written_before_a_field_existed_resumes_with_its_default(tm
     del record["config"]["per_alpha"], record["config"]["sac"]["flatten_optimizer"]
     record_file.write_text(json.dumps(record))
     assert run.resume(str(run_dir), console=QUIET).stopped_by is None
+
+
+def test_a_new_run_and_a_resumed_one_hand_their_chunks_one_layout(reference):
+    """Argument shardings are part of the compiled chunk and of its key in the persistent compile
+    cache: a resumed carry laid out otherwise than a new run's compiles the chunk again (on the
+    MJX Ant, minutes of a GPU's time) instead of loading what the new run compiled."""
+    loaded = session.load_run(reference.run_dir)
+
+    def layout(carry):
+        return [(x.committed, x.sharding) for x in jax.tree.leaves(carry)]
+
+    assert layout(loaded.carry) == layout(reference.carry)
+
+
+def test_a_time_limit_stops_as_a_signal_does_after_the_chunk_that_fits(reference, tmp_path, capsys):
+    """`stop_by` already past: the first chunk runs (nothing is measured before it), the next does
+    not begin; the checkpoint is written and the resumed run is the uninterrupted one."""
+    console = Console(stderr=True, width=200)
+    first = run.start(runs.config(tmp_path / "run"), console=console, stop_by=0.0)
+    assert first.stopped_by == driver.TIME_LIMIT
+    assert checkpoint.CheckpointStore(tmp_path / "run", create=False).steps() == [first.env_steps[-1]]
+    err = capsys.readouterr().err
+    assert "stopped (time limit)" in err and "checkpoint written in" in err
+    second = run.resume(str(tmp_path / "run"), console=QUIET)
+    runs.assert_trees_equal(second.carry, reference.carry)
+    assert runs.progress_rows(tmp_path / "run") == runs.progress_rows(reference.run_dir)

@@ -16,6 +16,9 @@ train.py.
 
 A signal (Ctrl-C, or `timeout -s INT`) ends the current chunk and writes a checkpoint; `--resume`
 then continues the program where it stopped, on a machine that still holds its run directory.
+`--stop-after S` stops it the same way by itself, S seconds after its start at the latest: it
+begins no chunk that, with the checkpoint after it, would end later (the chunk's time measured,
+the checkpoint's estimated from the carry's size: at Ant's scale a checkpoint takes minutes).
 
 Where one program does not fit the time a machine can be had for, the study can be trained in parts,
 each a range of seeds of all 8 variants, one program each (agent s of a variant is seeded s in every
@@ -25,7 +28,9 @@ case, so the agents are the ones the whole program trains):
     python benchmarks/studies/report_study.py --env ant --first-seed 2 --seeds 1  # seed 2: 8 agents
 
 Each part that finishes redraws the figures and table from every finished program in the study
-directory; parts that train the same seed, or other settings, are refused.
+directory; parts that train the same seed, or other settings, are refused. `--collect --stopped`
+draws programs that stopped before their end as well, each at its last evaluation (a program
+whose checkpoint is lost is kept out of the study directory, so that its seeds can be trained again).
 Writes under benchmarks/results/report_study/<env>/: program/ (or program-seeds-0-1/ and so on, one
 per part; the run: config.json, progress.csv with a row per evaluation and agent, system.csv; its
 checkpoints are removed once it is complete),
@@ -43,6 +48,7 @@ import json
 import os
 import shutil
 import sys
+import time
 
 from rich.console import Console
 
@@ -50,12 +56,13 @@ from benchmarks.common import RESULTS, commit, device_name
 from benchmarks.studies.ablations import curve_summary
 from sac_jax import presets, run
 from sac_jax.cli import fail
-from sac_jax.config import TrainConfig
+from sac_jax.config import TrainConfig, make_schedule
 from sac_jax.run import compile_cache
 from sac_jax.run.plotting import plot_curves
 from sac_jax.run.saved_config import load_config
 from sac_jax.validation import ConfigError, validate
 
+STARTED = time.perf_counter()  # --stop-after counts from here: the imports take a few seconds before it
 BASELINE = "base"
 
 
@@ -214,7 +221,7 @@ def program_wall_s(program_dir: str) -> float:
 def wall_time_line(parts: list[dict]) -> str:
     """What the study took: one program's time, or each part's and their sum."""
     agents = sum(p["agents"] for p in parts)
-    devices = ", ".join(sorted({p["device"] for p in parts}))
+    devices = ", ".join(sorted({p.get("device", "a device its record does not name") for p in parts}))
     minutes = sum(p["wall_s"] for p in parts) / 60
     if len(parts) == 1:
         how = f"All {agents} agents in one program on {devices}: {minutes:.1f}"
@@ -225,8 +232,15 @@ def wall_time_line(parts: list[dict]) -> str:
             f"All {agents} agents in {len(parts)} programs ({sizes} agents, one after another) on "
             f"{devices}: {each} = {minutes:.1f}"
         )
+    until = "".join(
+        f" {p['program']} stopped at {p['stopped_at']:,} env steps of {p['total_steps']:,}, "
+        "its last evaluation."
+        for p in parts
+        if "stopped_at" in p
+    )
     return (
-        f"{how} min of training (compile included), against the report's 18 hours per 3 seeds of one variant."
+        f"{how} min of training (compile included), against the report's 18 hours per 3 seeds of one "
+        f"variant.{until}"
     )
 
 
@@ -245,12 +259,14 @@ def markdown_table(rows: list[dict], parts: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def collect(study_dir: str, env: str) -> str:
+def collect(study_dir: str, env: str, stopped: bool = False) -> str:
     """Per-variant CSVs, the five figures, summary.json and summary.md from the study's finished
-    programs: the whole study's, or its parts' (each a range of seeds), joined."""
-    program_dirs = programs(study_dir)
+    programs: the whole study's, or its parts' (each a range of seeds), joined. `stopped`: programs
+    that stopped before their end count too, each with the evaluations it logged."""
+    program_dirs = programs(study_dir, finished=not stopped)
     if not program_dirs:
-        raise StudyError(f"{study_dir} holds no finished program; train one first")
+        kind = "program" if stopped else "finished program"
+        raise StudyError(f"{study_dir} holds no {kind}; train one first")
     loaded = {path: load_config(path) for path in program_dirs}
     configs = dict(sorted(loaded.items(), key=lambda item: item[1].seed))  # the parts in seed order
     program_dirs = list(configs)
@@ -268,18 +284,21 @@ def collect(study_dir: str, env: str) -> str:
     rows = [curve_summary(labels[i], paths[specs[i]]) for i in range(len(specs))]
     parts = []
     for path, part_config in configs.items():
-        with open(os.path.join(path, "study.json")) as f:
-            record = json.load(f)
-        seeds = list(program_seeds(part_config))
-        parts.append(
-            dict(
-                program=os.path.basename(path),
-                seeds=seeds,
-                agents=part_config.num_agents,
-                wall_s=round(program_wall_s(path), 1),
-                **{k: record[k] for k in ("device", "commit", "command") if k in record},
-            )
+        record_path = os.path.join(path, "study.json")
+        part = dict(
+            program=os.path.basename(path),
+            seeds=list(program_seeds(part_config)),
+            agents=part_config.num_agents,
+            wall_s=round(program_wall_s(path), 1),
         )
+        if os.path.exists(record_path):
+            with open(record_path) as f:
+                record = json.load(f)
+            part.update({k: record[k] for k in ("device", "commit", "command") if k in record})
+        else:  # a stopped program: its record is written when it completes
+            steps = max(int(r["env_steps"]) for r in read_rows([path]))
+            part.update(stopped_at=steps, total_steps=make_schedule(part_config).end(part_config.num_envs))
+        parts.append(part)
     wall_s = round(sum(p["wall_s"] for p in parts), 1)
     summary = dict(env=env, wall_s=wall_s, rows=rows, studies=STUDIES, programs=parts)
     if len(parts) == 1:  # one program's record at the top, as the whole study has always been written
@@ -320,9 +339,23 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="tiny sizes, to check the path on a CPU")
     parser.add_argument("--resume", action="store_true", help="continue the stopped program")
     parser.add_argument("--collect", action="store_true", help="only redraw the figures and table")
+    parser.add_argument(
+        "--stopped",
+        action="store_true",
+        help="with --collect: count programs that stopped before their end, at their last evaluation",
+    )
     parser.add_argument("--out", default=DEFAULT_OUT)
+    parser.add_argument(
+        "--stop-after",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="stop, checkpoint written, by this many seconds after the start; --resume goes on",
+    )
     args, overrides = parser.parse_known_args()
     overrides = [a for a in overrides if a != "--"]
+    if args.stop_after is not None and not args.stop_after > 0:
+        fail(f"--stop-after {args.stop_after:g}: give the seconds the program may take, above 0")
     if args.seeds < 1 or args.first_seed < 0:
         fail(
             f"--seeds {args.seeds} --first-seed {args.first_seed}: "
@@ -331,10 +364,12 @@ def main() -> None:
     study_dir = os.path.join(args.out, args.env)
     if args.collect:
         try:
-            print(collect(study_dir, args.env))
+            print(collect(study_dir, args.env, stopped=args.stopped))
         except (ConfigError, StudyError) as e:
             fail(str(e))
         return
+    if args.stopped:
+        fail("--stopped goes with --collect: it draws programs that stopped before their end")
     program_dir = os.path.join(study_dir, program_name(args.first_seed, args.seeds))
     try:
         config = study_config(args.env, args.seeds, args.quick, overrides, program_dir, args.first_seed)
@@ -353,17 +388,18 @@ def main() -> None:
 
     compile_cache.enable()
     console = Console(stderr=True)
+    stop_by = None if args.stop_after is None else STARTED + args.stop_after
     try:
         if args.resume:
             if os.path.exists(os.path.join(program_dir, "study.json")):
                 fail(f"--resume: {program_dir} is complete; --collect redraws its figures and table")
             if not os.path.isdir(os.path.join(program_dir, "checkpoints")):
                 fail(f"--resume: {program_dir} holds no stopped program; start one without --resume")
-            result = run.resume(program_dir, console=console)
+            result = run.resume(program_dir, console=console, stop_by=stop_by)
         else:
             if os.path.exists(program_dir):
                 fail(f"{program_dir} exists; pass --resume to continue it, or move it away to start again")
-            result = run.start(config, console=console)
+            result = run.start(config, console=console, stop_by=stop_by)
     except ConfigError as e:
         fail(str(e))
     except run.DivergedError as e:  # one agent's divergence stops the whole program

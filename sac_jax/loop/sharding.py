@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import jax
 import numpy as np
-from jax.sharding import Mesh, NamedSharding
+from jax.sharding import Mesh, NamedSharding, SingleDeviceSharding
 from jax.sharding import PartitionSpec as P
 
 from sac_jax.config import TrainConfig
@@ -97,9 +97,12 @@ def compile_programs(config: TrainConfig, devices: list, init, prefill, train_ch
 def place(carry: Carry, mesh: Mesh | None, data_shards: int) -> Carry:
     """`carry` (host or single-device arrays, e.g. read from a checkpoint) laid out on a trainer's
     devices (its `mesh` and `data_shards`): data mode's env and replay rows split, seed mode's
-    seeds split."""
+    seeds split. Without a mesh, committed to the default device, as a restored checkpoint's
+    arrays are: a new run and a resumed one then hand the chunk arguments of the same shardings,
+    which are part of the compiled program and of its key in the persistent compile cache, so that
+    a resumed run loads the chunk that the new run compiled instead of compiling it again."""
     if mesh is None:
-        return carry
+        return jax.device_put(carry, SingleDeviceSharding(jax.devices()[0]))
     if data_shards == 1:
         specs = jax.tree.map(lambda _: P(AXIS), carry)
     else:

@@ -33,6 +33,7 @@ from rich.progress import Progress
 
 from sac_jax.config import TrainConfig, checkpoint_chunks, to_dict
 from sac_jax.loop import guard
+from sac_jax.loop.sharding import place
 from sac_jax.loop.trainer import Carry, Trainer, agent_keys
 from sac_jax.run import compile_ahead, compile_cache, evaluation, resources, stop_signals, terminal
 from sac_jax.run.checkpoint import CheckpointStore
@@ -55,6 +56,13 @@ class DivergedError(guard.DivergenceError):
 
 class Interrupted(KeyboardInterrupt):
     """A second SIGINT/SIGTERM stopped the run at once; the message says what is kept."""
+
+
+# What `stop_by` allows for a checkpoint: orbax wrote 103-141 MiB/s of a carry on the development
+# machine's 2 cores, empty rows as slowly as full ones; a measured write replaces the estimate.
+WRITE_BYTES_PER_S = 100 * 2**20
+SAVE_OVERHEAD_S = 10.0
+TIME_LIMIT = "time limit"
 
 
 def resume_command(run_dir: str) -> str:
@@ -88,7 +96,14 @@ class ChunkDriver:
     bar, `save` writes a checkpoint of the chunk reached. What is evaluated when, and how its rows
     are logged, is the evaluation strategy's (`self.evaluation`)."""
 
-    def __init__(self, job: Job, run_dir: str, restored: tuple[Carry, dict] | None, console: Console):
+    def __init__(
+        self,
+        job: Job,
+        run_dir: str,
+        restored: tuple[Carry, dict] | None,
+        console: Console,
+        stop_by: float | None = None,
+    ):
         config, trainer = job.config, job.trainer
         self.config, self.trainer, self.schedule, self.console = config, trainer, trainer.schedule, console
         self.run_dir = run_dir
@@ -119,6 +134,13 @@ class ChunkDriver:
         self.progress: Progress | None = None
         # The first chunk's compile under way beside the warm-up and first evaluation (begin).
         self.chunk_compile: compile_ahead.CompileAhead | None = None
+        # `stop_by` (a time.perf_counter() instant): no chunk begins that, with the checkpoint
+        # written after it, would end later. A checkpoint holds the whole carry, the replay's
+        # unfilled rows included, and takes about as long whatever they hold.
+        self.stop_by = stop_by
+        self.last_chunk_s: float | None = None
+        self.save_s = resources.tree_bytes(job.carry_shapes) / WRITE_BYTES_PER_S + SAVE_OVERHEAD_S
+        self.measured_save_s: float | None = None
 
     def env_steps_after(self, chunk: int) -> int:
         return self.schedule.env_steps_after(chunk, self.config.num_envs)
@@ -167,6 +189,7 @@ class ChunkDriver:
         )
         if pending is not None:
             record["pending_row"] = pending
+        started = time.perf_counter()
         # Several processes: every one takes part in gathering the global arrays; process 0 writes.
         carry = self.carry
         whole = multihost_utils.process_allgather(carry, tiled=True) if jax.process_count() > 1 else carry
@@ -174,13 +197,18 @@ class ChunkDriver:
             self.store.save(self.env_steps_after(chunk), whole, record)
             release_free_memory()  # the carry's host copy, just freed (sac_jax/run/host_memory.py)
         self.saved_chunk = chunk
+        self.measured_save_s = time.perf_counter() - started
+        self.save_s = max(self.save_s, self.measured_save_s)
 
     def begin(self) -> float:
         """A new run's initial state, warm-up and first row, or a resumed run's unlogged row; the
         return to show first (NaN where none is known yet)."""
         if self.restored:
             return self.evaluation.resumed_row(self.record)
-        self.carry = self.trainer.init(agent_keys(self.config))
+        # Laid out as a resumed run's carry is, so that both compile one program (sharding.place).
+        self.carry = place(
+            self.trainer.init(agent_keys(self.config)), self.trainer.mesh, self.trainer.data_shards
+        )
         self.compile_chunk_ahead()
         if self.schedule.prefill_steps:  # none in a fused run: its first chunk collects the warm-up
             self.carry = self.trainer.prefill(self.carry)
@@ -205,6 +233,10 @@ class ChunkDriver:
                 last=terminal.return_text(last_return),
             )
             while self.chunk < schedule.num_chunks and not stop_request.signal_name:
+                if self.next_chunk_overruns():
+                    # Stopped as a signal stops it: the evaluations under way wait in the checkpoint.
+                    stop_request.signal_name = TIME_LIMIT
+                    break
                 if should_stop is not None and should_stop(self.chunk):
                     stop_request.signal_name = "request"
                     break
@@ -225,6 +257,13 @@ class ChunkDriver:
                 last_return,
                 lambda shown: progress.update(task, last=terminal.return_text(shown)),
             )
+
+    def next_chunk_overruns(self) -> bool:
+        """Whether the next chunk and a checkpoint after it would end past `stop_by`, from the last
+        chunk's time (the first chunk, which compiles, always runs)."""
+        if self.stop_by is None or self.last_chunk_s is None:
+            return False
+        return time.perf_counter() + self.last_chunk_s + self.save_s > self.stop_by
 
     def _run_chunk(self, stop_request: stop_signals.StopRequest) -> tuple[Carry, dict]:
         """The next chunk's carry and metrics; `_ChunkNotRun` where a stop signal failed its
@@ -273,6 +312,7 @@ class ChunkDriver:
         due = chunk % self.checkpoint_chunks == 0 or last
         if due and self.saved_chunk != chunk and not (last and self.evaluation.last_checkpoint_waits):
             self.save(chunk)
+        self.last_chunk_s = time.perf_counter() - t0
         return last_return, rate
 
 
@@ -282,6 +322,7 @@ def train(
     restored: tuple[Carry, dict] | None,
     console: Console,
     should_stop: Callable[[int], bool] | None,
+    stop_by: float | None = None,
 ) -> RunResult:
     console.print(_describe(job, run_dir))
     rounding = _rounding_note(job)
@@ -290,7 +331,7 @@ def train(
     cache_warning = compile_cache.deferred_warning()
     if cache_warning:
         console.print(f"[yellow]warning:[/] {escape(cache_warning)}")
-    run = ChunkDriver(job, run_dir, restored, console)
+    run = ChunkDriver(job, run_dir, restored, console, stop_by)
     try:
         with stop_signals.stop_on_signals() as stop_request, contextlib.ExitStack() as cleanup:
             if run.store is not None:
@@ -334,8 +375,9 @@ def train(
 
     steps_done = run.env_steps_after(run.chunk)
     if stop_request.signal_name:
+        took = "" if run.measured_save_s is None else f" in {run.measured_save_s:.1f} s"
         console.print(
-            f"stopped ({stop_request.signal_name}) at {steps_done:,} env steps; checkpoint written. "
+            f"stopped ({stop_request.signal_name}) at {steps_done:,} env steps; checkpoint written{took}. "
             f"Resume with: {resume_command(run_dir)}"
         )
     else:

@@ -58,12 +58,17 @@ def _write_json_atomically(path: str, data: dict) -> None:
 
 
 def start(
-    config: TrainConfig, console: Console | None = None, should_stop: Callable[[int], bool] | None = None
+    config: TrainConfig,
+    console: Console | None = None,
+    should_stop: Callable[[int], bool] | None = None,
+    stop_by: float | None = None,
 ) -> RunResult:
     """Trains `config` from scratch in a new run directory.
 
     `should_stop(chunk)`, asked before each chunk (for tests and wall-clock budgets), ends the run
-    early like a stop signal, except that a fused run first finishes the evaluations under way."""
+    early like a stop signal, except that a fused run first finishes the evaluations under way.
+    `stop_by`, a time.perf_counter() instant: the run stops as a signal stops it, checkpoint
+    written, before a chunk that would not end by then with its checkpoint (ChunkDriver)."""
     console = console or terminal.stderr_console()
     primary = jax.process_index() == 0  # under jax.distributed only process 0 writes the run dir
     validate(config if primary else dataclasses.replace(config, output_dir=None))
@@ -79,7 +84,7 @@ def start(
                 f"--output-dir {run_dir} cannot be created ({e.strerror}); choose a writable path"
             ) from None
         _write_json_atomically(os.path.join(run_dir, "config.json"), to_dict(config))
-    return train(job, run_dir, None, console, should_stop)
+    return train(job, run_dir, None, console, should_stop, stop_by)
 
 
 class LoadedRun(NamedTuple):
@@ -165,6 +170,7 @@ def resume(
     console: Console | None = None,
     should_stop: Callable[[int], bool] | None = None,
     devices: int | None = None,
+    stop_by: float | None = None,
 ) -> RunResult:
     """Continues the run in `run_dir` from its last complete checkpoint (optionally for longer, or
     on another number of devices). A refusal leaves the run directory as it was."""
@@ -180,7 +186,7 @@ def resume(
     if jax.process_index() == 0:
         _take_up(run_dir, loaded, total_steps is not None or devices is not None, console)
     job = Job(config, loaded.trainer, jax.eval_shape(lambda: loaded.carry))
-    return train(job, run_dir, (loaded.carry, record), console, should_stop)
+    return train(job, run_dir, (loaded.carry, record), console, should_stop, stop_by)
 
 
 def _take_up(run_dir: str, loaded: LoadedRun, config_changed: bool, console: Console) -> None:
