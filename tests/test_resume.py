@@ -408,3 +408,15 @@ def test_a_time_limit_stops_as_a_signal_does_after_the_chunk_that_fits(reference
     second = run.resume(str(tmp_path / "run"), console=QUIET)
     runs.assert_trees_equal(second.carry, reference.carry)
     assert runs.progress_rows(tmp_path / "run") == runs.progress_rows(reference.run_dir)
+
+
+def test_a_run_that_keeps_no_checkpoint_writes_none_even_at_a_stop(reference, tmp_path, capsys):
+    console = Console(stderr=True, width=200)
+    result = run.start(
+        runs.config(tmp_path / "run"), console=console, should_stop=lambda c: c == 2, checkpoints=False
+    )
+    assert result.stopped_by == "request"
+    assert not (tmp_path / "run" / checkpoint.DIRNAME).exists()
+    assert "this run writes no checkpoint" in capsys.readouterr().err
+    rows = runs.progress_rows(tmp_path / "run")
+    assert len(rows) > 1 and rows == runs.progress_rows(reference.run_dir)[: len(rows)]

@@ -103,6 +103,7 @@ class ChunkDriver:
         restored: tuple[Carry, dict] | None,
         console: Console,
         stop_by: float | None = None,
+        checkpoints: bool = True,
     ):
         config, trainer = job.config, job.trainer
         self.config, self.trainer, self.schedule, self.console = config, trainer, trainer.schedule, console
@@ -128,7 +129,11 @@ class ChunkDriver:
             self.logger = RunLogger(self.log_dir, self.seeds, resume=resume, variants=self.variants)
             console.print(f"resuming from the checkpoint at {self.record['env_steps']:,} env steps")
         self.start_time = time.perf_counter()
-        self.store = CheckpointStore(run_dir, keep=config.keep_checkpoints) if primary else None
+        # checkpoints=False (a benchmark that keeps none): no checkpoint is written, not even at a stop.
+        self.checkpoints = checkpoints
+        self.store = (
+            CheckpointStore(run_dir, keep=config.keep_checkpoints) if primary and checkpoints else None
+        )
         self.chunk = first_chunk
         self.saved_chunk = first_chunk if restored is not None else None
         self.progress: Progress | None = None
@@ -140,6 +145,8 @@ class ChunkDriver:
         self.stop_by = stop_by
         self.last_chunk_s: float | None = None
         self.save_s = resources.tree_bytes(job.carry_shapes) / WRITE_BYTES_PER_S + SAVE_OVERHEAD_S
+        if not checkpoints:
+            self.save_s = 0.0
         self.measured_save_s: float | None = None
 
     def env_steps_after(self, chunk: int) -> int:
@@ -178,6 +185,9 @@ class ChunkDriver:
         """`pending`: the chunk's metrics and rate when its evaluation row is not logged yet (a stop
         writes the checkpoint first); resuming evaluates and logs that row."""
         self.logger.flush()
+        if not self.checkpoints:
+            self.saved_chunk = chunk
+            return
         record = dict(
             config=to_dict(self.config),
             chunk=chunk,
@@ -323,6 +333,7 @@ def train(
     console: Console,
     should_stop: Callable[[int], bool] | None,
     stop_by: float | None = None,
+    checkpoints: bool = True,
 ) -> RunResult:
     console.print(_describe(job, run_dir))
     rounding = _rounding_note(job)
@@ -331,7 +342,7 @@ def train(
     cache_warning = compile_cache.deferred_warning()
     if cache_warning:
         console.print(f"[yellow]warning:[/] {escape(cache_warning)}")
-    run = ChunkDriver(job, run_dir, restored, console, stop_by)
+    run = ChunkDriver(job, run_dir, restored, console, stop_by, checkpoints)
     try:
         with stop_signals.stop_on_signals() as stop_request, contextlib.ExitStack() as cleanup:
             if run.store is not None:
@@ -374,7 +385,11 @@ def train(
         ) from None
 
     steps_done = run.env_steps_after(run.chunk)
-    if stop_request.signal_name:
+    if stop_request.signal_name and not checkpoints:
+        console.print(
+            f"stopped ({stop_request.signal_name}) at {steps_done:,} env steps; this run writes no checkpoint"
+        )
+    elif stop_request.signal_name:
         took = "" if run.measured_save_s is None else f" in {run.measured_save_s:.1f} s"
         console.print(
             f"stopped ({stop_request.signal_name}) at {steps_done:,} env steps; checkpoint written{took}. "

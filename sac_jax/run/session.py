@@ -62,13 +62,15 @@ def start(
     console: Console | None = None,
     should_stop: Callable[[int], bool] | None = None,
     stop_by: float | None = None,
+    checkpoints: bool = True,
 ) -> RunResult:
     """Trains `config` from scratch in a new run directory.
 
     `should_stop(chunk)`, asked before each chunk (for tests and wall-clock budgets), ends the run
     early like a stop signal, except that a fused run first finishes the evaluations under way.
     `stop_by`, a time.perf_counter() instant: the run stops as a signal stops it, checkpoint
-    written, before a chunk that would not end by then with its checkpoint (ChunkDriver)."""
+    written, before a chunk that would not end by then with its checkpoint (ChunkDriver).
+    `checkpoints=False` writes none, not even at a stop: for a benchmark, which keeps none."""
     console = console or terminal.stderr_console()
     primary = jax.process_index() == 0  # under jax.distributed only process 0 writes the run dir
     validate(config if primary else dataclasses.replace(config, output_dir=None))
@@ -84,7 +86,7 @@ def start(
                 f"--output-dir {run_dir} cannot be created ({e.strerror}); choose a writable path"
             ) from None
         _write_json_atomically(os.path.join(run_dir, "config.json"), to_dict(config))
-    return train(job, run_dir, None, console, should_stop, stop_by)
+    return train(job, run_dir, None, console, should_stop, stop_by, checkpoints)
 
 
 class LoadedRun(NamedTuple):
