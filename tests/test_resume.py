@@ -420,3 +420,21 @@ def test_a_run_that_keeps_no_checkpoint_writes_none_even_at_a_stop(reference, tm
     assert "this run writes no checkpoint" in capsys.readouterr().err
     rows = runs.progress_rows(tmp_path / "run")
     assert len(rows) > 1 and rows == runs.progress_rows(reference.run_dir)[: len(rows)]
+
+
+def test_the_time_limit_leaves_room_for_the_checkpoint_and_the_last_evaluations(monkeypatch):
+    from types import SimpleNamespace
+
+    monkeypatch.setattr(driver.time, "perf_counter", lambda: 100.0)
+    state = SimpleNamespace(stop_by=150.0, last_chunk_s=20.0, save_s=25.0, chunk=3)
+    state.schedule = SimpleNamespace(num_chunks=10)
+    overruns = driver.ChunkDriver.next_chunk_overruns
+    assert not overruns(state)  # 100 + 20 + 25 = 145: fits
+    state.save_s = 35.0
+    assert overruns(state)  # 155: the checkpoint would end past 150
+    state.save_s, state.chunk = 15.0, 9  # the last chunk: then its evaluations finish too
+    assert overruns(state)  # 100 + 20 + 15 + 20 = 155
+    state.chunk = 8
+    assert not overruns(state)  # not the last: 135
+    state.last_chunk_s = None
+    assert not overruns(state)  # nothing measured yet: the first chunk runs

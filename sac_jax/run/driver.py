@@ -269,11 +269,17 @@ class ChunkDriver:
             )
 
     def next_chunk_overruns(self) -> bool:
-        """Whether the next chunk and a checkpoint after it would end past `stop_by`, from the last
-        chunk's time (the first chunk, which compiles, always runs)."""
+        """Whether the next chunk and a checkpoint after it (and, after the last chunk, the
+        evaluations under way) would end past `stop_by`, from the last chunk's time (the first
+        chunk, which compiles, always runs)."""
         if self.stop_by is None or self.last_chunk_s is None:
             return False
-        return time.perf_counter() + self.last_chunk_s + self.save_s > self.stop_by
+        after = self.last_chunk_s + self.save_s
+        if self.chunk + 1 == self.schedule.num_chunks:
+            # After the last chunk the evaluations under way finish, stepping without training:
+            # less than a chunk's time on the GPU (HalfCheetah's three: 30 s, a chunk 42 s).
+            after += self.last_chunk_s
+        return time.perf_counter() + after > self.stop_by
 
     def _run_chunk(self, stop_request: stop_signals.StopRequest) -> tuple[Carry, dict]:
         """The next chunk's carry and metrics; `_ChunkNotRun` where a stop signal failed its
