@@ -5,6 +5,9 @@ field of the configuration. `python train.py --env ant --help` lists them with t
 `--preset fast`, `--preset classic` or `--preset classic-parallel` applies a setting on top of it
 (massively parallel; SAC's published one env / one update per step; or that ratio with 128 envs).
 `python train.py --resume RUN_DIR [--total-steps N]` continues a run from its last checkpoint.
+`--stop-after SECONDS` (with either) stops the run by itself within that many seconds of its start,
+as Ctrl-C would, its checkpoint written: it begins no chunk that, with the checkpoint after it, would
+end later (for a job with a wall-time limit; `--resume` goes on from there).
 
 Exit status: 0 when the run completes or stops on Ctrl-C/SIGTERM with a checkpoint written; 2 for a
 mistake in the command line or the files it names (one line on stderr, nothing written); 1 when
@@ -16,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import io
 import sys
+import time
 
 
 def _fail(message: str, status: int = 2) -> None:
@@ -127,16 +131,22 @@ def main(argv: list[str] | None = None) -> None:
 
     limit_malloc_arenas()  # before JAX starts its threads (sac_jax/run/host_memory.py says why)
     argv = list(sys.argv[1:] if argv is None else argv)
+    started = time.perf_counter()  # --stop-after counts from here
     from sac_jax.cli import Parser, UsageError
 
     pre = Parser(prog="python train.py", add_help=False)
     pre.add_argument("--env", default="ant")
     pre.add_argument("--resume")
     pre.add_argument("--preset")
+    pre.add_argument("--stop-after", type=float)
     try:
         known, _ = pre.parse_known_args(argv)
     except UsageError as e:
         _fail(str(e))
+    if known.stop_after is not None and not 0 < known.stop_after < float("inf"):
+        _fail(f"--stop-after {known.stop_after:g}: give the seconds the run may take, above 0")
+    stop_by = None if known.stop_after is None else started + known.stop_after
+    argv = _without("--stop-after", argv)
 
     import envs
 
@@ -160,10 +170,10 @@ def main(argv: list[str] | None = None) -> None:
     try:
         if known.resume is not None:
             run_dir, total_steps, devices = _parse_resume(argv)
-            result = run.resume(run_dir, total_steps, devices=devices)
+            result = run.resume(run_dir, total_steps, devices=devices, stop_by=stop_by)
         else:
             default = named(known.preset or known.env, known.env)
-            result = run.start(_parse_config(_without("--preset", argv), default))
+            result = run.start(_parse_config(_without("--preset", argv), default), stop_by=stop_by)
     except ConfigError as e:
         _fail(str(e))
     except run.DivergedError as e:

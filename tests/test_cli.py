@@ -138,3 +138,24 @@ def test_example_drives_the_update_from_a_users_scan():
     assert result.returncode == 0, result.stderr
     chosen = float(result.stdout.split("chosen action")[1].split()[0])
     assert chosen > 0.9
+
+
+def test_stop_after_stops_with_a_checkpoint_and_resume_goes_on(tmp_path):
+    run_dir = tmp_path / "run"
+    flags = ["--env", "pendulum", "--total-steps", "3000", "--eval-every", "1000"]
+    # Already past when the first chunk ends: that chunk runs (nothing is measured before it), no other.
+    result = train(*flags, "--output-dir", str(run_dir), "--stop-after", "0.001")
+    assert result.returncode == 0, result.stderr
+    assert "stopped (time limit) at 2,000 env steps; checkpoint written" in " ".join(result.stderr.split())
+    assert os.listdir(run_dir / "checkpoints") == ["2000"]
+    result = train("--resume", str(run_dir), "--stop-after", "600")
+    assert result.returncode == 0, result.stderr
+    rows = list(csv.DictReader(open(run_dir / "progress.csv")))
+    assert [int(r["env_steps"]) for r in rows] == [1000, 2000, 3000]
+
+
+def test_a_stop_after_that_is_not_a_positive_number_is_refused(tmp_path):
+    for value in ("0", "-5", "soon"):
+        result = train("--env", "pendulum", "--output-dir", str(tmp_path / "never"), "--stop-after", value)
+        check_user_error(result, "--stop-after")
+        assert not (tmp_path / "never").exists()
