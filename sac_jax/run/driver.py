@@ -208,7 +208,7 @@ class ChunkDriver:
             release_free_memory()  # the carry's host copy, just freed (sac_jax/run/host_memory.py)
         self.saved_chunk = chunk
         self.measured_save_s = time.perf_counter() - started
-        self.save_s = max(self.save_s, self.measured_save_s)
+        self.save_s = self.measured_save_s
 
     def begin(self) -> float:
         """A new run's initial state, warm-up and first row, or a resumed run's unlogged row; the

@@ -57,6 +57,12 @@ def _write_json_atomically(path: str, data: dict) -> None:
     os.replace(tmp, path)
 
 
+def _check_stop_by(stop_by: float | None) -> None:
+    if stop_by is not None and jax.process_count() > 1:
+        # Each process would judge the time alone, and one stopping without the others hangs them.
+        raise ConfigError("--stop-after: not for a run of several processes; stop it with a signal instead")
+
+
 def start(
     config: TrainConfig,
     console: Console | None = None,
@@ -72,6 +78,7 @@ def start(
     written, before a chunk that would not end by then with its checkpoint (ChunkDriver).
     `checkpoints=False` writes none, not even at a stop: for a benchmark, which keeps none."""
     console = console or terminal.stderr_console()
+    _check_stop_by(stop_by)
     primary = jax.process_index() == 0  # under jax.distributed only process 0 writes the run dir
     validate(config if primary else dataclasses.replace(config, output_dir=None))
     run_dir = config.output_dir or default_run_dir(config)
@@ -177,6 +184,7 @@ def resume(
     """Continues the run in `run_dir` from its last complete checkpoint (optionally for longer, or
     on another number of devices). A refusal leaves the run directory as it was."""
     console = console or terminal.stderr_console()
+    _check_stop_by(stop_by)
     loaded = load_run(run_dir, total_steps, console, devices)
     config, record = loaded.config, loaded.record
     # A fused run stopped before its last evaluations were over still has rows to log.
