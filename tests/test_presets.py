@@ -64,15 +64,3 @@ def test_the_cores_tables_are_keyed_by_the_configs_choices():
     flags = config.choice_flags()
     assert flags["activation"] is config.Activation and flags["optimizers"] is config.Optimizer
     assert flags["matmul-precision"] is config.MatmulPrecision and "env" not in flags
-
-
-def test_the_budget_begins_no_chunk_that_would_end_past_it(monkeypatch):
-    """Judged from the chunk before; the first chunk (the compile) runs whatever its time."""
-    from benchmarks.perf import time_to_return
-
-    clock = iter([0.0, 1.0, 4.0, 8.0])
-    monkeypatch.setattr(time_to_return.time, "perf_counter", lambda: next(clock))
-    budget = time_to_return.Budget(10.0)  # started at 0
-    assert budget(0) is False  # at 1 s: nothing measured yet
-    assert budget(1) is False  # at 4 s, the chunk took 3 s: ends at 7 s
-    assert budget(2) is True  # at 8 s, the chunk took 4 s: would end at 12 s

@@ -410,11 +410,13 @@ def test_a_time_limit_stops_as_a_signal_does_after_the_chunk_that_fits(reference
     assert runs.progress_rows(tmp_path / "run") == runs.progress_rows(reference.run_dir)
 
 
-def test_a_run_that_keeps_no_checkpoint_writes_none_even_at_a_stop(reference, tmp_path, capsys):
+@pytest.mark.parametrize(
+    "stop", [dict(should_stop=lambda chunk: chunk == 2), dict(stop_by=0.0)], ids=["request", "time limit"]
+)
+def test_a_run_that_keeps_no_checkpoint_writes_none_even_at_a_stop(reference, tmp_path, capsys, stop):
+    """Nothing to resume from, so a time limit stops it as a request does: its evaluations finish."""
     console = Console(stderr=True, width=200)
-    result = run.start(
-        runs.config(tmp_path / "run"), console=console, should_stop=lambda c: c == 2, checkpoints=False
-    )
+    result = run.start(runs.config(tmp_path / "run"), console=console, checkpoints=False, **stop)
     assert result.stopped_by == "request"
     assert not (tmp_path / "run" / checkpoint.DIRNAME).exists()
     assert "this run writes no checkpoint" in capsys.readouterr().err
@@ -426,7 +428,7 @@ def test_the_time_limit_leaves_room_for_the_checkpoint_and_the_last_evaluations(
     from types import SimpleNamespace
 
     monkeypatch.setattr(driver.time, "perf_counter", lambda: 100.0)
-    state = SimpleNamespace(stop_by=150.0, last_chunk_s=20.0, save_s=25.0, chunk=3)
+    state = SimpleNamespace(stop_by=150.0, last_chunk_s=20.0, save_s=25.0, chunk=3, checkpoints=True)
     state.schedule = SimpleNamespace(num_chunks=10)
     overruns = driver.ChunkDriver.next_chunk_overruns
     assert not overruns(state)  # 100 + 20 + 25 = 145: fits
@@ -436,5 +438,8 @@ def test_the_time_limit_leaves_room_for_the_checkpoint_and_the_last_evaluations(
     assert overruns(state)  # 100 + 20 + 15 + 20 = 155
     state.chunk = 8
     assert not overruns(state)  # not the last: 135
+    state.checkpoints, state.save_s = False, 0.0  # every stop finishes the evaluations: 140
+    state.stop_by = 139.0
+    assert overruns(state)
     state.last_chunk_s = None
     assert not overruns(state)  # nothing measured yet: the first chunk runs

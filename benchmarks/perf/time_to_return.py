@@ -6,15 +6,15 @@
     python benchmarks/perf/time_to_return.py --env pendulum --preset pendulum --target -300 --seeds 2  # CPU
 
 Trains the seeds vmapped in one program (`train.py`'s loop, evaluation after every chunk) until the
-end of the preset's steps or the wall-clock budget: no chunk begins that would end past it (from
-the last chunk's time; the first, which compiles, always runs), and the evaluations under way at
-the stop then finish. It writes no checkpoint, which at these replay sizes takes minutes. A seed
-reaches the target at the first evaluation whose mean deterministic return is at least `--target`;
-the time is the run's wall time at that row, when the agent had trained that far. With fused
-evaluation (the locomotion presets) that row's episodes end up to a few chunks later: `known_s` is
-the wall time then, from system.csv. Presets: `fast`, `classic`, `classic-parallel`
-(sac_jax/presets.py), or the env's default (`--preset <env>`). Flags after `--` override fields as
-in train.py, e.g. `-- --batch-size 4096`.
+end of the preset's steps or the wall-clock budget: no chunk begins that would end past it with the
+evaluations under way at the stop, which then finish (from the last chunk's time; the first, which
+compiles, always runs: `stop_by` in sac_jax/run/driver.py). It writes no checkpoint, which at
+these replay sizes takes minutes. A seed reaches the target at the first evaluation whose mean
+deterministic return is at least `--target`; the time is the run's wall time at that row, when the
+agent had trained that far. With fused evaluation (the locomotion presets) that row's episodes end
+up to a few chunks later: `known_s` is the wall time then, from system.csv. Presets: `fast`,
+`classic`, `classic-parallel` (sac_jax/presets.py), or the env's default (`--preset <env>`). Flags
+after `--` override fields as in train.py, e.g. `-- --batch-size 4096`.
 Writes the run under benchmarks/results/time_to_return/ (progress.csv, curve.png, config.json) and
 a JSON summary; prints a table last.
 """
@@ -61,24 +61,6 @@ def final_returns(progress_csv: str) -> dict[int, float]:
     return last
 
 
-class Budget:
-    """`should_stop` for a wall-clock budget: True before a chunk that would end past it, judged
-    by the chunk before (the first runs whatever its time: it compiles)."""
-
-    def __init__(self, seconds: float):
-        self.seconds = seconds
-        self.started = time.perf_counter()
-        self.last_call: float | None = None
-        self.chunk_s: float | None = None
-
-    def __call__(self, chunk: int) -> bool:
-        now = time.perf_counter()
-        if self.last_call is not None:
-            self.chunk_s = now - self.last_call
-        self.last_call = now
-        return self.chunk_s is not None and now - self.started + self.chunk_s > self.seconds
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -109,8 +91,9 @@ def main() -> None:
     name = f"{args.env}-{args.preset}-{device.replace(' ', '_')}-{stamp}-{os.getpid()}"
     run_dir = os.path.join(args.out, name)
     config = dataclasses.replace(config, output_dir=run_dir)
+    started = time.perf_counter()
     result = run.start(
-        config, console=Console(stderr=True), should_stop=Budget(args.budget_s), checkpoints=False
+        config, console=Console(stderr=True), stop_by=started + args.budget_s, checkpoints=False
     )
     progress = os.path.join(run_dir, "progress.csv")
     hits, finals = first_reaching(progress, args.target), final_returns(progress)

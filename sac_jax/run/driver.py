@@ -244,8 +244,9 @@ class ChunkDriver:
             )
             while self.chunk < schedule.num_chunks and not stop_request.signal_name:
                 if self.next_chunk_overruns():
-                    # Stopped as a signal stops it: the evaluations under way wait in the checkpoint.
-                    stop_request.signal_name = TIME_LIMIT
+                    # Stopped as a signal stops it, the evaluations under way waiting in the
+                    # checkpoint; a run that writes none finishes them, as a request does.
+                    stop_request.signal_name = TIME_LIMIT if self.checkpoints else "request"
                     break
                 if should_stop is not None and should_stop(self.chunk):
                     stop_request.signal_name = "request"
@@ -269,15 +270,16 @@ class ChunkDriver:
             )
 
     def next_chunk_overruns(self) -> bool:
-        """Whether the next chunk and a checkpoint after it (and, after the last chunk, the
-        evaluations under way) would end past `stop_by`, from the last chunk's time (the first
-        chunk, which compiles, always runs)."""
+        """Whether the next chunk and a checkpoint after it (and the evaluations under way, where
+        they finish after it: after the last chunk, or at any stop of a run that writes no
+        checkpoint) would end past `stop_by`, from the last chunk's time (the first chunk, which
+        compiles, always runs)."""
         if self.stop_by is None or self.last_chunk_s is None:
             return False
         after = self.last_chunk_s + self.save_s
-        if self.chunk + 1 == self.schedule.num_chunks:
-            # After the last chunk the evaluations under way finish, stepping without training:
-            # less than a chunk's time on the GPU (HalfCheetah's three: 30 s, a chunk 42 s).
+        if self.chunk + 1 == self.schedule.num_chunks or not self.checkpoints:
+            # The evaluations under way finish stepping without training: less than a chunk's
+            # time on the GPU (HalfCheetah's three after the study's last chunk: 30 s, a chunk 42 s).
             after += self.last_chunk_s
         return time.perf_counter() + after > self.stop_by
 
