@@ -153,6 +153,17 @@ def test_a_stopped_program_is_drawn_only_when_asked_and_says_where_it_stopped(tm
     assert [r["final_mean"] for r in summary["rows"]] == [100 * v + 20.5 for v in range(8)]
     assert summary["programs"][0]["stopped_at"] == 2000
     assert "program-seeds-0-1 stopped at 2,000 env steps of 3," in table
+    assert "a device its record does not name" in table
+    # Each call that trained it left a record of where it ran.
+    from types import SimpleNamespace
+
+    program = str(study_dir / "program-seeds-0-1")
+    report_study.record_call(program, SimpleNamespace(stopped_by="time limit"))
+    report_study.record_call(program, SimpleNamespace(stopped_by="SIGINT"))
+    calls = json.loads((study_dir / "program-seeds-0-1" / "calls.json").read_text())
+    assert [(c["env_steps"], c["stopped_by"]) for c in calls] == [(0, "time limit"), (0, "SIGINT")]
+    table = report_study.collect(str(study_dir), "pendulum", stopped=True)
+    assert f"in one program on {calls[0]['device']}" in table
 
 
 def test_bad_stop_flags_are_refused_on_one_line(tmp_path):

@@ -32,8 +32,9 @@ directory; parts that train the same seed, or other settings, are refused. `--co
 draws programs that stopped before their end as well, each at its last evaluation (a program
 whose checkpoint is lost is kept out of the study directory, so that its seeds can be trained again).
 Writes under benchmarks/results/report_study/<env>/: program/ (or program-seeds-0-1/ and so on, one
-per part; the run: config.json, progress.csv with a row per evaluation and agent, system.csv; its
-checkpoints are removed once it is complete),
+per part; the run: config.json, progress.csv with a row per evaluation and agent, system.csv,
+calls.json with the device, commit and command of each call that trained it; its checkpoints are
+removed once it is complete),
 one progress CSV per variant (variants/), the five figures in the report's form
 (<env>-<study>.png/.svg: mean of the seeds, min-max band, env steps on x) and summary.json plus
 summary.md (final and best returns per variant, the program's wall time). Prints the table last.
@@ -58,6 +59,7 @@ from sac_jax import presets, run
 from sac_jax.cli import fail
 from sac_jax.config import TrainConfig, make_schedule
 from sac_jax.run import compile_cache
+from sac_jax.run.checkpoint import CheckpointStore
 from sac_jax.run.plotting import plot_curves
 from sac_jax.run.saved_config import load_config
 from sac_jax.validation import ConfigError, validate
@@ -104,6 +106,7 @@ QUICK = dict(
 
 SEEDS = 3  # the report's
 DEFAULT_OUT = os.path.join(RESULTS, "report_study")
+CALLS = "calls.json"  # in a program's directory: one record per call that trained it
 
 
 def program_name(first_seed: int, seeds: int) -> str:
@@ -295,9 +298,15 @@ def collect(study_dir: str, env: str, stopped: bool = False) -> str:
             with open(record_path) as f:
                 record = json.load(f)
             part.update({k: record[k] for k in ("device", "commit", "command") if k in record})
-        else:  # a stopped program: its record is written when it completes
+        else:  # a stopped program: its record is written when it completes; its calls say where it ran
             steps = max(int(r["env_steps"]) for r in read_rows([path]))
             part.update(stopped_at=steps, total_steps=make_schedule(part_config).end(part_config.num_envs))
+            calls_path = os.path.join(path, CALLS)
+            if os.path.exists(calls_path):
+                with open(calls_path) as f:
+                    calls = json.load(f)
+                for key in ("device", "commit"):
+                    part[key] = ", ".join(sorted({c[key] for c in calls}))
         parts.append(part)
     wall_s = round(sum(p["wall_s"] for p in parts), 1)
     summary = dict(env=env, wall_s=wall_s, rows=rows, studies=STUDIES, programs=parts)
@@ -310,6 +319,40 @@ def collect(study_dir: str, env: str, stopped: bool = False) -> str:
     with open(os.path.join(study_dir, "summary.md"), "w") as f:
         f.write(f"{env}, the report's five studies ({commands})\n\n{table}\n")
     return table
+
+
+def trained_env_steps(program_dir: str) -> int:
+    """How far the program has trained: its newest checkpoint's env steps (a call ends with one)."""
+    if not os.path.isdir(os.path.join(program_dir, "checkpoints")):
+        return 0
+    store = CheckpointStore(program_dir, create=False)
+    try:
+        steps = store.steps()
+    finally:
+        store.close()
+    return steps[-1] if steps else 0
+
+
+def record_call(program_dir: str, result) -> None:
+    """Appends this call to the program's calls.json: where and at which commit it ran, and how far
+    it got, so that a program that stops for good still says what trained it."""
+    path = os.path.join(program_dir, CALLS)
+    calls = []
+    if os.path.exists(path):
+        with open(path) as f:
+            calls = json.load(f)
+    calls.append(
+        dict(
+            device=device_name(),
+            commit=commit(),
+            command=" ".join(["python benchmarks/studies/report_study.py", *sys.argv[1:]]),
+            env_steps=trained_env_steps(program_dir),
+            stopped_by=result.stopped_by,
+        )
+    )
+    with open(path + ".tmp", "w") as f:
+        json.dump(calls, f, indent=2)
+    os.replace(path + ".tmp", path)
 
 
 def resume_command(args: argparse.Namespace) -> str:
@@ -404,6 +447,7 @@ def main() -> None:
         fail(str(e))
     except run.DivergedError as e:  # one agent's divergence stops the whole program
         fail(str(e))
+    record_call(program_dir, result)
     if result.stopped_by:
         print(
             f"the program stopped ({result.stopped_by}); continue it with: {resume_command(args)}",
