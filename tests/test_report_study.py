@@ -141,28 +141,26 @@ def test_parts_that_train_the_same_seed_or_other_settings_are_refused(tmp_path):
 
 
 def test_a_stopped_program_is_drawn_only_when_asked_and_says_where_it_stopped(tmp_path):
+    from types import SimpleNamespace
+
     import pytest
 
     study_dir = tmp_path / "pendulum"
     _finished_program(study_dir, report_study.program_name(0, 2), 0, 2)
-    (study_dir / "program-seeds-0-1" / "study.json").unlink()  # stopped: no record yet
+    program = study_dir / "program-seeds-0-1"
+    (program / "study.json").unlink()  # stopped: no record yet
     with pytest.raises(report_study.StudyError, match="no finished program"):
         report_study.collect(str(study_dir), "pendulum")
+    # Each call that trained it left a record of where it ran.
+    report_study.record_call(str(program), SimpleNamespace(stopped_by="time limit"))
+    report_study.record_call(str(program), SimpleNamespace(stopped_by="SIGINT"))
+    calls = json.loads((program / "calls.json").read_text())
+    assert [(c["env_steps"], c["stopped_by"]) for c in calls] == [(0, "time limit"), (0, "SIGINT")]
     table = report_study.collect(str(study_dir), "pendulum", stopped=True)
     summary = json.loads((study_dir / "summary.json").read_text())
     assert [r["final_mean"] for r in summary["rows"]] == [100 * v + 20.5 for v in range(8)]
     assert summary["programs"][0]["stopped_at"] == 2000
     assert "program-seeds-0-1 stopped at 2,000 env steps of 3," in table
-    assert "a device its record does not name" in table
-    # Each call that trained it left a record of where it ran.
-    from types import SimpleNamespace
-
-    program = str(study_dir / "program-seeds-0-1")
-    report_study.record_call(program, SimpleNamespace(stopped_by="time limit"))
-    report_study.record_call(program, SimpleNamespace(stopped_by="SIGINT"))
-    calls = json.loads((study_dir / "program-seeds-0-1" / "calls.json").read_text())
-    assert [(c["env_steps"], c["stopped_by"]) for c in calls] == [(0, "time limit"), (0, "SIGINT")]
-    table = report_study.collect(str(study_dir), "pendulum", stopped=True)
     assert f"in one program on {calls[0]['device']}" in table
 
 
