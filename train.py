@@ -132,6 +132,7 @@ def main(argv: list[str] | None = None) -> None:
     limit_malloc_arenas()  # before JAX starts its threads (sac_jax/run/host_memory.py says why)
     argv = list(sys.argv[1:] if argv is None else argv)
     started = time.perf_counter()  # --stop-after counts from here
+    from sac_jax import cli
     from sac_jax.cli import Parser, UsageError
 
     pre = Parser(prog="python train.py", add_help=False)
@@ -143,9 +144,7 @@ def main(argv: list[str] | None = None) -> None:
         known, _ = pre.parse_known_args(argv)
     except UsageError as e:
         _fail(str(e))
-    if known.stop_after is not None and not 0 < known.stop_after < float("inf"):
-        _fail(f"--stop-after {known.stop_after:g}: give the seconds the run may take, above 0")
-    stop_by = None if known.stop_after is None else started + known.stop_after
+    stop_by = cli.stop_by(known.stop_after, started)
     argv = _without("--stop-after", argv)
 
     import envs

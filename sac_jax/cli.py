@@ -64,6 +64,16 @@ class Parser(argparse.ArgumentParser):
             fail(str(e))
 
 
+def stop_by(stop_after: float | None, started: float) -> float | None:
+    """The time.perf_counter() instant that `--stop-after SECONDS`, counted from `started`, names
+    (None without the flag); a value that is not a finite number above 0 fails on one line."""
+    if stop_after is None:
+        return None
+    if not 0 < stop_after < float("inf"):
+        fail(f"--stop-after {stop_after:g}: give the seconds the run may take, above 0")
+    return started + stop_after
+
+
 def check_int(flag: str, value: int, low: int = 1, high: int = INT32_MAX) -> None:
     """ConfigError unless low <= value <= high."""
     if not low <= value <= high:

@@ -77,7 +77,7 @@ def main() -> None:
     overrides = [a for a in overrides if a != "--"]
 
     config = presets.named(args.preset, args.env)
-    config = dataclasses.replace(config, num_seeds=args.seeds, checkpoint_every=2**31 - 1, keep_checkpoints=1)
+    config = dataclasses.replace(config, num_seeds=args.seeds)
     if overrides:
         import tyro
 

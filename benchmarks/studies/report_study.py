@@ -55,7 +55,7 @@ from rich.console import Console
 
 from benchmarks.common import RESULTS, commit, device_name
 from benchmarks.studies.ablations import curve_summary
-from sac_jax import presets, run
+from sac_jax import cli, presets, run
 from sac_jax.cli import fail
 from sac_jax.config import TrainConfig, make_schedule
 from sac_jax.run import compile_cache
@@ -397,8 +397,7 @@ def main() -> None:
     )
     args, overrides = parser.parse_known_args()
     overrides = [a for a in overrides if a != "--"]
-    if args.stop_after is not None and not args.stop_after > 0:
-        fail(f"--stop-after {args.stop_after:g}: give the seconds the program may take, above 0")
+    stop_by = cli.stop_by(args.stop_after, STARTED)
     if args.seeds < 1 or args.first_seed < 0:
         fail(
             f"--seeds {args.seeds} --first-seed {args.first_seed}: "
@@ -431,7 +430,6 @@ def main() -> None:
 
     compile_cache.enable()
     console = Console(stderr=True)
-    stop_by = None if args.stop_after is None else STARTED + args.stop_after
     try:
         if args.resume:
             if os.path.exists(os.path.join(program_dir, "study.json")):
