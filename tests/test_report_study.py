@@ -172,6 +172,7 @@ def test_bad_stop_flags_are_refused_on_one_line(tmp_path):
     for flags, says in (
         (["--stop-after", "0"], "--stop-after 0: give the seconds"),
         (["--stopped"], "--stopped goes with --collect"),
+        (["--no-checkpoints", "--resume"], "--no-checkpoints goes with a new program"),
     ):
         command = [sys.executable, "benchmarks/studies/report_study.py", "--out", str(tmp_path), *flags]
         result = subprocess.run(command, cwd=root, capture_output=True, text=True, timeout=120)

@@ -19,6 +19,8 @@ then continues the program where it stopped, on a machine that still holds its r
 `--stop-after S` stops it the same way by itself, S seconds after its start at the latest: it
 begins no chunk that, with the checkpoint after it, would end later (the chunk's time measured,
 the checkpoint's estimated from the carry's size: at Ant's scale a checkpoint takes minutes).
+`--no-checkpoints` writes none, not even at the end, for a program trained in one go where its
+process outlives the calls that watch it: a stop then ends it for good, its evaluations kept.
 
 Where one program does not fit the time a machine can be had for, the study can be trained in parts,
 each a range of seeds of all 8 variants, one program each (agent s of a variant is seeded s in every
@@ -346,7 +348,7 @@ def record_call(program_dir: str, result) -> None:
             device=device_name(),
             commit=commit(),
             command=" ".join(["python benchmarks/studies/report_study.py", *sys.argv[1:]]),
-            env_steps=trained_env_steps(program_dir),
+            env_steps=trained_env_steps(program_dir) or max(getattr(result, "env_steps", None) or [0]),
             stopped_by=result.stopped_by,
         )
     )
@@ -395,6 +397,12 @@ def main() -> None:
         metavar="SECONDS",
         help="stop, checkpoint written, by this many seconds after the start; --resume goes on",
     )
+    parser.add_argument(
+        "--no-checkpoints",
+        action="store_true",
+        help="write no checkpoint, not even at the end: for a program trained in one go "
+        "(a stop then ends it for good, its evaluations kept)",
+    )
     args, overrides = parser.parse_known_args()
     overrides = [a for a in overrides if a != "--"]
     stop_by = cli.stop_by(args.stop_after, STARTED)
@@ -412,6 +420,8 @@ def main() -> None:
         return
     if args.stopped:
         fail("--stopped goes with --collect: it draws programs that stopped before their end")
+    if args.no_checkpoints and args.resume:
+        fail("--no-checkpoints goes with a new program; drop it to --resume one from its checkpoint")
     program_dir = os.path.join(study_dir, program_name(args.first_seed, args.seeds))
     try:
         config = study_config(args.env, args.seeds, args.quick, overrides, program_dir, args.first_seed)
@@ -440,12 +450,17 @@ def main() -> None:
         else:
             if os.path.exists(program_dir):
                 fail(f"{program_dir} exists; pass --resume to continue it, or move it away to start again")
-            result = run.start(config, console=console, stop_by=stop_by)
+            result = run.start(config, console=console, stop_by=stop_by, checkpoints=not args.no_checkpoints)
     except ConfigError as e:
         fail(str(e))
     except run.DivergedError as e:  # one agent's divergence stops the whole program
         fail(str(e))
     record_call(program_dir, result)
+    if result.stopped_by and args.no_checkpoints:
+        fail(
+            f"the program stopped ({result.stopped_by}) with no checkpoint to continue from; "
+            f"--collect --stopped draws it as far as it got"
+        )
     if result.stopped_by:
         print(
             f"the program stopped ({result.stopped_by}); continue it with: {resume_command(args)}",
