@@ -32,7 +32,7 @@ def test_the_mjx_locomotion_presets_fuse_evaluation_into_training_and_the_cheap_
 
 
 def test_time_to_return_reads_the_first_row_at_the_target(tmp_path):
-    from benchmarks.perf.time_to_return import final_returns, first_reaching
+    from benchmarks.perf.time_to_return import best_returns, final_returns, first_reaching
 
     progress = tmp_path / "progress.csv"
     progress.write_text(
@@ -46,6 +46,10 @@ def test_time_to_return_reads_the_first_row_at_the_target(tmp_path):
         0: dict(env_steps=2000, wall_time=20.0, known_s=20.0),
     }
     assert final_returns(str(progress)) == {0: -100.0, 1: -350.0}
+    assert best_returns(str(progress)) == {
+        0: {"return": -100.0, "env_steps": 3000},
+        1: {"return": -200.0, "env_steps": 1000},
+    }
     # A fused run's evaluation ends after the agent's row time: system.csv says when.
     (tmp_path / "system.csv").write_text("env_steps,wall_time\n1000,31.5\n2000,42.0\n3000,50.0\n")
     assert first_reaching(str(progress), -300)[0] == dict(env_steps=2000, wall_time=20.0, known_s=42.0)

@@ -26,12 +26,13 @@ import csv
 import dataclasses
 import json
 import os
+import sys
 import time
 
 import jax
 from rich.console import Console
 
-from benchmarks.common import RESULTS
+from benchmarks.common import RESULTS, commit, device_name
 from sac_jax import presets, run
 
 
@@ -61,6 +62,17 @@ def final_returns(progress_csv: str) -> dict[int, float]:
     return last
 
 
+def best_returns(progress_csv: str) -> dict[int, dict]:
+    """Per seed, its best evaluation: the mean return and the env steps it came at."""
+    best: dict[int, dict] = {}
+    with open(progress_csv, newline="") as f:
+        for row in csv.DictReader(f):
+            seed, value = int(row["seed"]), float(row["eval_return_mean"])
+            if seed not in best or value > best[seed]["return"]:
+                best[seed] = {"return": value, "env_steps": int(row["env_steps"])}
+    return best
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -84,7 +96,7 @@ def main() -> None:
         from sac_jax.config import TrainConfig
 
         config = tyro.cli(TrainConfig, default=config, args=overrides, config=(tyro.conf.OmitArgPrefixes,))
-    device = getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform)
+    device = device_name()
     stamp = time.strftime("%Y%m%d-%H%M%S")
     # The process id keeps apart runs started in the same second (gpu_runs.sh's fast stage starts
     # one per update count at once).
@@ -96,17 +108,25 @@ def main() -> None:
         config, console=Console(stderr=True), stop_by=started + args.budget_s, checkpoints=False
     )
     progress = os.path.join(run_dir, "progress.csv")
-    hits, finals = first_reaching(progress, args.target), final_returns(progress)
+    hits, finals, bests = (
+        first_reaching(progress, args.target),
+        final_returns(progress),
+        best_returns(progress),
+    )
     summary = dict(
         env=args.env,
         preset=args.preset,
         device=device,
+        commit=commit(),
+        command=" ".join(["python benchmarks/perf/time_to_return.py", *sys.argv[1:]]),
         jax=jax.__version__,
         target=args.target,
         budget_s=args.budget_s,
         stopped_by_budget=result.stopped_by is not None,
         env_steps_done=result.env_steps[-1],
-        seeds={str(s): dict(final_return=finals[s], reached=hits.get(s)) for s in sorted(finals)},
+        seeds={
+            str(s): dict(final_return=finals[s], best=bests[s], reached=hits.get(s)) for s in sorted(finals)
+        },
         config=dataclasses.asdict(config),
     )
     with open(os.path.join(run_dir, "summary.json"), "w") as f:
@@ -114,13 +134,17 @@ def main() -> None:
     print(
         f"\n{args.env} / {args.preset} on {device}: target {args.target:,.0f}, budget {args.budget_s:.0f} s"
     )
-    print(f"{'seed':>4} {'final return':>13} {'reached at env steps':>21} {'wall s':>8} {'known s':>8}")
+    print(
+        f"{'seed':>4} {'final return':>13} {'best (env steps)':>22} {'reached at env steps':>21} "
+        f"{'wall s':>8} {'known s':>8}"
+    )
     for seed in sorted(finals):
         hit = hits.get(seed)
         steps = f"{hit['env_steps']:,}" if hit else "not reached"
         wall = f"{hit['wall_time']:.0f}" if hit else "-"
         known = f"{hit['known_s']:.0f}" if hit else "-"
-        print(f"{seed:>4} {finals[seed]:>13,.1f} {steps:>21} {wall:>8} {known:>8}")
+        best = f"{bests[seed]['return']:,.1f} ({bests[seed]['env_steps']:,})"
+        print(f"{seed:>4} {finals[seed]:>13,.1f} {best:>22} {steps:>21} {wall:>8} {known:>8}")
     print(f"written to {run_dir}")
 
 
