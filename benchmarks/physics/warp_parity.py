@@ -1,0 +1,137 @@
+"""MJX's two implementations of a project task's physics (`jax`, the one the project runs, and
+`warp`, MuJoCo Warp behind MJX's FFI) against MuJoCo C in float64, from the same states.
+
+    pip install warp-lang          # MJX carries its own copy of MuJoCo Warp; warp-lang runs it
+    python benchmarks/physics/warp_parity.py --tasks halfcheetah ant --steps 1 5 80
+
+Both implementations run batched (`jax.vmap` over `--envs` states) inside one `jit`, the physics
+steps in a `fori_loop`, as the project's env step runs them. On a CPU, Warp's kernels run on the
+host (for checking, not for speed). MJX's warp path has no `rne_postconstraint`, which fills the
+contact forces (`cfrc_ext`) that Ant observes; MuJoCo (C and Warp alike) computes it within the
+forward pass when a sensor needs it, so a task that observes contact forces gets an accelerometer
+on its root body here, which changes no dynamics. Prints, per task and step count, the largest
+absolute difference from MuJoCo C of each implementation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+
+def with_contact_force_probe(xml_path: str):
+    """The task's model with an accelerometer on its root body (so the forward pass fills cfrc_ext)."""
+    import mujoco
+
+    spec = mujoco.MjSpec.from_file(xml_path)
+    root = spec.worldbody.first_body()
+    root.add_site(name="contact_force_probe")
+    spec.add_sensor(
+        name="contact_force_probe",
+        type=mujoco.mjtSensor.mjSENS_ACCELEROMETER,
+        objtype=mujoco.mjtObj.mjOBJ_SITE,
+        objname="contact_force_probe",
+    )
+    return spec.compile()
+
+
+def task_model(task: str):
+    """(C model as the project's env configures it, frame skip, observes contact forces)."""
+    import envs
+    from envs.mjx_env import gymnasium_asset
+
+    env = envs.make(task)
+    while hasattr(env, "env"):
+        env = env.env
+    if env.observes_contact_forces:
+        model = with_contact_force_probe(gymnasium_asset(env.xml_file))
+    else:
+        import mujoco
+
+        model = mujoco.MjModel.from_xml_path(gymnasium_asset(env.xml_file))
+    env.configure_model(model)
+    model.opt.iterations = min(model.opt.iterations, env.max_solver_iterations)
+    model.opt.ls_iterations = min(model.opt.ls_iterations, env.max_ls_iterations)
+    return model, env.observes_contact_forces
+
+
+def mjx_steps(model, impl: str, qpos, qvel, ctrl, steps: int, contact_forces: bool):
+    """(qpos, qvel, cfrc_ext) after `steps` physics steps of each state, batched in one jit."""
+    import jax
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    mx = mjx.put_model(model, impl=impl)
+    n = qpos.shape[0]
+
+    def one(qp, qv, c):
+        if impl == "warp":  # contacts for all worlds, constraints per world
+            data = mjx.make_data(model, impl="warp", naconmax=64 * n, njmax=256)
+        else:
+            data = mjx.make_data(mx)
+        data = mjx.forward(mx, data.replace(qpos=qp, qvel=qv)).replace(ctrl=c)
+        data = jax.lax.fori_loop(0, steps, lambda _, d: mjx.step(mx, d), data)
+        if impl == "jax" and contact_forces:
+            data = mjx.rne_postconstraint(mx, data)
+        return data.qpos, data.qvel, data.cfrc_ext
+
+    f32 = [jnp.asarray(x, jnp.float32) for x in (qpos, qvel, ctrl)]
+    return [np.asarray(x, np.float64) for x in jax.jit(jax.vmap(one))(*f32)]
+
+
+def c_steps(model, qpos, qvel, ctrl, steps: int):
+    import mujoco
+
+    out = []
+    for qp, qv, c in zip(qpos, qvel, ctrl, strict=True):
+        data = mujoco.MjData(model)
+        data.qpos[:], data.qvel[:] = qp, qv
+        mujoco.mj_forward(model, data)
+        data.ctrl[:] = c
+        for _ in range(steps):
+            mujoco.mj_step(model, data)
+        mujoco.mj_rnePostConstraint(model, data)
+        out.append((data.qpos.copy(), data.qvel.copy(), data.cfrc_ext.copy()))
+    return [np.stack(x) for x in zip(*out, strict=True)]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--tasks", nargs="+", default=["halfcheetah", "ant"])
+    parser.add_argument("--steps", nargs="+", type=int, default=[1, 5, 80], help="physics steps per check")
+    parser.add_argument("--envs", type=int, default=2, help="states checked at once (vmapped)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    try:
+        import warp  # noqa: F401
+    except ImportError:
+        sys.exit("error: warp-lang is not installed; pip install warp-lang, then run this again")
+
+    rows = []
+    for task in args.tasks:
+        model, contact_forces = task_model(task)
+        rng = np.random.default_rng(args.seed)
+        qpos = np.asarray(model.qpos0)[None] + rng.uniform(-0.1, 0.1, (args.envs, model.nq))
+        qvel = rng.normal(0.0, 0.1, (args.envs, model.nv))
+        ctrl = rng.uniform(-1.0, 1.0, (args.envs, model.nu))
+        for steps in args.steps:
+            ref = c_steps(model, qpos, qvel, ctrl, steps)
+            got = {
+                impl: mjx_steps(model, impl, qpos, qvel, ctrl, steps, contact_forces)
+                for impl in ("jax", "warp")
+            }
+            names = ("qpos", "qvel", "cfrc_ext") if contact_forces else ("qpos", "qvel")
+            for i, name in enumerate(names):
+                diffs = {impl: np.abs(got[impl][i] - ref[i]).max() for impl in got}
+                rows.append((task, steps, name, diffs["jax"], diffs["warp"], np.abs(ref[i]).max()))
+    print(f"\n{'task':<12} {'steps':>5} {'field':<9} {'|jax - C|':>10} {'|warp - C|':>11} {'max |C|':>9}")
+    for task, steps, name, jax_diff, warp_diff, scale in rows:
+        print(f"{task:<12} {steps:>5} {name:<9} {jax_diff:>10.1e} {warp_diff:>11.1e} {scale:>9.1e}")
+
+
+if __name__ == "__main__":
+    main()
