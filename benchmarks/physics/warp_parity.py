@@ -3,6 +3,7 @@
 
     pip install warp-lang          # MJX carries its own copy of MuJoCo Warp; warp-lang runs it
     python benchmarks/physics/warp_parity.py --tasks halfcheetah ant --steps 1 5 80
+    python benchmarks/physics/warp_parity.py --tasks ant --steps 1 --time-envs 128 1024   # a GPU
 
 Both implementations run batched (`jax.vmap` over `--envs` states) inside one `jit`, the physics
 steps in a `fori_loop`, as the project's env step runs them. On a CPU, Warp's kernels run on the
@@ -10,13 +11,16 @@ host (for checking, not for speed). MJX's warp path has no `rne_postconstraint`,
 contact forces (`cfrc_ext`) that Ant observes; MuJoCo (C and Warp alike) computes it within the
 forward pass when a sensor needs it, so a task that observes contact forces gets an accelerometer
 on its root body here, which changes no dynamics. Prints, per task and step count, the largest
-absolute difference from MuJoCo C of each implementation.
+absolute difference from MuJoCo C of each implementation. `--time-envs N ...` also times one env
+step (the task's frame skip of physics steps, and the contact forces where it observes them) of
+N envs for each implementation, after a compiling call, as the mean of `--repeats` calls.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 import numpy as np
 
@@ -38,7 +42,7 @@ def with_contact_force_probe(xml_path: str):
 
 
 def task_model(task: str):
-    """(C model as the project's env configures it, frame skip, observes contact forces)."""
+    """(C model as the project's env configures it, observes contact forces, frame skip)."""
     import envs
     from envs.mjx_env import gymnasium_asset
 
@@ -54,7 +58,7 @@ def task_model(task: str):
     env.configure_model(model)
     model.opt.iterations = min(model.opt.iterations, env.max_solver_iterations)
     model.opt.ls_iterations = min(model.opt.ls_iterations, env.max_ls_iterations)
-    return model, env.observes_contact_forces
+    return model, env.observes_contact_forces, env.frame_skip
 
 
 def mjx_steps(model, impl: str, qpos, qvel, ctrl, steps: int, contact_forces: bool):
@@ -81,6 +85,33 @@ def mjx_steps(model, impl: str, qpos, qvel, ctrl, steps: int, contact_forces: bo
     return [np.asarray(x, np.float64) for x in jax.jit(jax.vmap(one))(*f32)]
 
 
+def env_step_ms(model, impl: str, n: int, frame_skip: int, contact_forces: bool, repeats: int) -> float:
+    """Milliseconds per env step of `n` envs (from the initial state, random controls)."""
+    import jax
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    mx = mjx.put_model(model, impl=impl)
+
+    def init(_):
+        data = mjx.make_data(model, impl="warp") if impl == "warp" else mjx.make_data(mx)
+        return mjx.forward(mx, data)
+
+    def step(data, ctrl):
+        data = jax.lax.fori_loop(0, frame_skip, lambda _, d: mjx.step(mx, d), data.replace(ctrl=ctrl))
+        return mjx.rne_postconstraint(mx, data) if impl == "jax" and contact_forces else data
+
+    data = jax.jit(jax.vmap(init))(jnp.arange(n))
+    ctrl = jax.random.uniform(jax.random.key(0), (n, model.nu), minval=-1.0, maxval=1.0)
+    stepped = jax.jit(jax.vmap(step))
+    data = jax.block_until_ready(stepped(data, ctrl))  # compiles
+    started = time.perf_counter()
+    for _ in range(repeats):
+        data = stepped(data, ctrl)
+    jax.block_until_ready(data)
+    return 1000.0 * (time.perf_counter() - started) / repeats
+
+
 def c_steps(model, qpos, qvel, ctrl, steps: int):
     import mujoco
 
@@ -105,15 +136,22 @@ def main() -> None:
     parser.add_argument("--steps", nargs="+", type=int, default=[1, 5, 80], help="physics steps per check")
     parser.add_argument("--envs", type=int, default=2, help="states checked at once (vmapped)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--time-envs", nargs="*", type=int, default=[], help="env counts to time")
+    parser.add_argument("--repeats", type=int, default=20, help="timed env steps per count")
     args = parser.parse_args()
     try:
         import warp  # noqa: F401
     except ImportError:
         sys.exit("error: warp-lang is not installed; pip install warp-lang, then run this again")
 
-    rows = []
+    rows, times = [], []
     for task in args.tasks:
-        model, contact_forces = task_model(task)
+        model, contact_forces, frame_skip = task_model(task)
+        for n in args.time_envs:
+            ms = {
+                i: env_step_ms(model, i, n, frame_skip, contact_forces, args.repeats) for i in ("jax", "warp")
+            }
+            times.append((task, n, ms["jax"], ms["warp"]))
         rng = np.random.default_rng(args.seed)
         qpos = np.asarray(model.qpos0)[None] + rng.uniform(-0.1, 0.1, (args.envs, model.nq))
         qvel = rng.normal(0.0, 0.1, (args.envs, model.nv))
@@ -131,6 +169,12 @@ def main() -> None:
     print(f"\n{'task':<12} {'steps':>5} {'field':<9} {'|jax - C|':>10} {'|warp - C|':>11} {'max |C|':>9}")
     for task, steps, name, jax_diff, warp_diff, scale in rows:
         print(f"{task:<12} {steps:>5} {name:<9} {jax_diff:>10.1e} {warp_diff:>11.1e} {scale:>9.1e}")
+    if times:
+        device = __import__("jax").devices()[0]
+        print(f"\nms per env step on {getattr(device, 'device_kind', device.platform)}")
+        print(f"{'task':<12} {'envs':>6} {'jax':>9} {'warp':>9} {'jax / warp':>11}")
+        for task, n, jax_ms, warp_ms in times:
+            print(f"{task:<12} {n:>6} {jax_ms:>9.2f} {warp_ms:>9.2f} {jax_ms / warp_ms:>10.2f}x")
 
 
 if __name__ == "__main__":
