@@ -8,10 +8,13 @@
 Both implementations run batched (`jax.vmap` over `--envs` states) inside one `jit`, the physics
 steps in a `fori_loop`, as the project's env step runs them. On a CPU, Warp's kernels run on the
 host (for checking, not for speed). MJX's warp path has no `rne_postconstraint`, which fills the
-contact forces (`cfrc_ext`) that Ant observes; MuJoCo (C and Warp alike) computes it within the
-forward pass when a sensor needs it, so a task that observes contact forces gets an accelerometer
-on its root body here, which changes no dynamics. Prints, per task and step count, the largest
-absolute difference from MuJoCo C of each implementation. `--time-envs N ...` also times one env
+contact forces (`cfrc_ext`) that Ant observes; MuJoCo (C and Warp alike) computes them within the
+step's forward pass when a sensor needs them, so a task that observes contact forces gets an
+accelerometer on its root body here, which changes no dynamics. Those are the forces of the step's
+own forward pass, not of the call after the step that Gymnasium makes (and C's column here): the
+two agree at rest only, so the cfrc_ext rows compare like with like only once the Ant has settled.
+Prints, per task and step count, the largest absolute difference from MuJoCo C of each
+implementation. `--time-envs N ...` also times one env
 step (the task's frame skip of physics steps, and the contact forces where it observes them) of
 N envs for each implementation, after a compiling call, as the mean of `--repeats` calls.
 """
