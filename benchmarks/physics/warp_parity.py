@@ -1,7 +1,7 @@
 """MJX's two implementations of a project task's physics (`jax`, the one the project runs, and
 `warp`, MuJoCo Warp behind MJX's FFI) against MuJoCo C in float64, from the same states.
 
-    pip install warp-lang          # MJX carries its own copy of MuJoCo Warp; warp-lang runs it
+    pip install -e ".[warp]"       # warp-lang: MJX carries its own copy of MuJoCo Warp
     python benchmarks/physics/warp_parity.py --tasks halfcheetah ant --steps 1 5 80
     python benchmarks/physics/warp_parity.py --tasks ant --steps 1 --time-envs 128 1024   # a GPU
 
