@@ -152,8 +152,8 @@ def test_a_stopped_program_is_drawn_only_when_asked_and_says_where_it_stopped(tm
     with pytest.raises(report_study.StudyError, match="no finished program"):
         report_study.collect(str(study_dir), "pendulum")
     # Each call that trained it left a record of where it ran.
-    report_study.record_call(str(program), SimpleNamespace(stopped_by="time limit"))
-    report_study.record_call(str(program), SimpleNamespace(stopped_by="SIGINT"))
+    report_study.record_call(str(program), SimpleNamespace(stopped_by="time limit", env_steps=[]))
+    report_study.record_call(str(program), SimpleNamespace(stopped_by="SIGINT", env_steps=[]))
     calls = json.loads((program / "calls.json").read_text())
     assert [(c["env_steps"], c["stopped_by"]) for c in calls] == [(0, "time limit"), (0, "SIGINT")]
     table = report_study.collect(str(study_dir), "pendulum", stopped=True)

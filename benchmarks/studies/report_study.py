@@ -348,7 +348,7 @@ def record_call(program_dir: str, result) -> None:
             device=device_name(),
             commit=commit(),
             command=" ".join(["python benchmarks/studies/report_study.py", *sys.argv[1:]]),
-            env_steps=trained_env_steps(program_dir) or max(getattr(result, "env_steps", None) or [0]),
+            env_steps=trained_env_steps(program_dir) or max(result.env_steps, default=0),
             stopped_by=result.stopped_by,
         )
     )
