@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import sys
 import time
 
 import jax
@@ -22,6 +23,11 @@ RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 def device_name() -> str:
     device = jax.devices()[0]
     return getattr(device, "device_kind", device.platform)
+
+
+def command_line(script: str) -> str:
+    """This process's command as a user types it: `python <script>` and its arguments."""
+    return " ".join(["python", script, *sys.argv[1:]])
 
 
 def commit() -> str:

@@ -26,13 +26,12 @@ import csv
 import dataclasses
 import json
 import os
-import sys
 import time
 
 import jax
 from rich.console import Console
 
-from benchmarks.common import RESULTS, commit, device_name
+from benchmarks.common import RESULTS, command_line, commit, device_name
 from sac_jax import presets, run
 
 
@@ -118,7 +117,7 @@ def main() -> None:
         preset=args.preset,
         device=device,
         commit=commit(),
-        command=" ".join(["python benchmarks/perf/time_to_return.py", *sys.argv[1:]]),
+        command=command_line("benchmarks/perf/time_to_return.py"),
         jax=jax.__version__,
         target=args.target,
         budget_s=args.budget_s,

@@ -55,12 +55,13 @@ import time
 
 from rich.console import Console
 
-from benchmarks.common import RESULTS, commit, device_name
+from benchmarks.common import RESULTS, command_line, commit, device_name
 from benchmarks.studies.ablations import curve_summary
 from sac_jax import cli, presets, run
 from sac_jax.cli import fail
 from sac_jax.config import TrainConfig, make_schedule
 from sac_jax.run import compile_cache
+from sac_jax.run.checkpoint import DIRNAME as CHECKPOINTS
 from sac_jax.run.checkpoint import CheckpointStore
 from sac_jax.run.plotting import plot_curves
 from sac_jax.run.saved_config import load_config
@@ -108,6 +109,7 @@ QUICK = dict(
 
 SEEDS = 3  # the report's
 DEFAULT_OUT = os.path.join(RESULTS, "report_study")
+SCRIPT = "benchmarks/studies/report_study.py"
 CALLS = "calls.json"  # in a program's directory: one record per call that trained it
 
 
@@ -325,7 +327,7 @@ def collect(study_dir: str, env: str, stopped: bool = False) -> str:
 
 def trained_env_steps(program_dir: str) -> int:
     """How far the program has trained: its newest checkpoint's env steps (a call ends with one)."""
-    if not os.path.isdir(os.path.join(program_dir, "checkpoints")):
+    if not os.path.isdir(os.path.join(program_dir, CHECKPOINTS)):
         return 0
     store = CheckpointStore(program_dir, create=False)
     try:
@@ -347,7 +349,7 @@ def record_call(program_dir: str, result) -> None:
         dict(
             device=device_name(),
             commit=commit(),
-            command=" ".join(["python benchmarks/studies/report_study.py", *sys.argv[1:]]),
+            command=command_line(SCRIPT),
             env_steps=trained_env_steps(program_dir) or max(result.env_steps, default=0),
             stopped_by=result.stopped_by,
         )
@@ -359,7 +361,7 @@ def record_call(program_dir: str, result) -> None:
 
 def resume_command(args: argparse.Namespace) -> str:
     """The command that continues this program, with the flags that name it."""
-    words = ["python benchmarks/studies/report_study.py", f"--env {args.env}"]
+    words = [f"python {SCRIPT}", f"--env {args.env}"]
     if args.out != DEFAULT_OUT:
         words.append(f"--out {args.out}")
     if (args.first_seed, args.seeds) != (0, SEEDS):
@@ -444,7 +446,7 @@ def main() -> None:
         if args.resume:
             if os.path.exists(os.path.join(program_dir, "study.json")):
                 fail(f"--resume: {program_dir} is complete; --collect redraws its figures and table")
-            if not os.path.isdir(os.path.join(program_dir, "checkpoints")):
+            if not os.path.isdir(os.path.join(program_dir, CHECKPOINTS)):
                 fail(f"--resume: {program_dir} holds no stopped program; start one without --resume")
             result = run.resume(program_dir, console=console, stop_by=stop_by)
         else:
@@ -467,8 +469,8 @@ def main() -> None:
             file=sys.stderr,
         )
         sys.exit(3)
-    shutil.rmtree(os.path.join(program_dir, "checkpoints"), ignore_errors=True)  # large; not a result
-    command = " ".join(["python benchmarks/studies/report_study.py", *sys.argv[1:]]).replace(" --resume", "")
+    shutil.rmtree(os.path.join(program_dir, CHECKPOINTS), ignore_errors=True)  # large; not a result
+    command = command_line(SCRIPT).replace(" --resume", "")
     record = dict(device=device_name(), commit=commit(), command=command, seeds=args.seeds, quick=args.quick)
     with open(os.path.join(program_dir, "study.json"), "w") as f:
         json.dump(record, f, indent=2)
