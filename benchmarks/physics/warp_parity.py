@@ -52,16 +52,13 @@ def task_model(task: str):
     env = envs.make(task)
     while hasattr(env, "env"):
         env = env.env
-    if env.observes_contact_forces:
-        model = with_contact_force_probe(gymnasium_asset(env.xml_file))
-    else:
-        import mujoco
-
-        model = mujoco.MjModel.from_xml_path(gymnasium_asset(env.xml_file))
+    if not env.observes_contact_forces:
+        return env.mj_model, False, env.frame_skip
+    model = with_contact_force_probe(gymnasium_asset(env.xml_file))
     env.configure_model(model)
-    model.opt.iterations = min(model.opt.iterations, env.max_solver_iterations)
-    model.opt.ls_iterations = min(model.opt.ls_iterations, env.max_ls_iterations)
-    return model, env.observes_contact_forces, env.frame_skip
+    model.opt.iterations = env.mj_model.opt.iterations  # the env's solver limits
+    model.opt.ls_iterations = env.mj_model.opt.ls_iterations
+    return model, True, env.frame_skip
 
 
 def mjx_steps(model, impl: str, qpos, qvel, ctrl, steps: int, contact_forces: bool):
