@@ -148,9 +148,34 @@ def _known_names() -> str:
     return f"{', '.join(twinned)} (each also as brax-<name>, Brax's version), {', '.join(others)}"
 
 
-def make(name: str, **kwargs) -> Env:
-    """Builds the environment registered under `name` (see `names()`; also playground-<Task>)."""
+def check_physics(name: str, physics: str) -> None:
+    """Whether the task `name` can run on MJX's implementation `physics` ("jax" or "warp")."""
+    if physics == "jax":
+        return
+    if physics != "warp":
+        raise UnknownEnvError(f"unknown physics {physics!r}; choose jax or warp")
+    if name not in _GYM_TASKS:
+        raise UnknownEnvError(
+            f"physics 'warp' is for the project's MuJoCo tasks ({', '.join(_GYM_TASKS)}), not {name}; "
+            "use physics 'jax'"
+        )
+    from envs.warp_physics import MissingWarpError, require_warp
+
+    try:
+        require_warp()
+    except MissingWarpError as e:
+        raise UnknownEnvError(str(e)) from None
+
+
+def make(name: str, physics: str = "jax", **kwargs) -> Env:
+    """Builds the environment registered under `name` (see `names()`; also playground-<Task>).
+
+    `physics`: MJX's implementation for the project's MuJoCo tasks, "jax" (the default) or "warp"
+    (MuJoCo Warp, envs/warp_physics.py)."""
     check_name(name)
+    check_physics(name, physics)
+    if physics != "jax":
+        kwargs["physics"] = physics
     if name not in _REGISTRY:
         from envs import playground
 

@@ -126,9 +126,9 @@ class Ant(MjxEnv):
     )
     main_body = 1
 
-    def __init__(self, hip_contacts: bool = True):
+    def __init__(self, hip_contacts: bool = True, physics: str = "jax"):
         self.hip_contacts = hip_contacts
-        super().__init__()
+        super().__init__(physics)
 
     def configure_model(self, model):
         if not self.hip_contacts:
@@ -192,7 +192,7 @@ class Humanoid(MjxEnv):
         )
 
     def _mass_center(self, data):
-        mass = self.sys.body_mass
+        mass = jnp.asarray(self.mj_model.body_mass, data.xipos.dtype)
         return (mass @ data.xipos / jnp.sum(mass))[:2]
 
     def reward(self, before, after, action):

@@ -27,6 +27,9 @@ with contextlib.redirect_stdout(io.StringIO()):  # mujoco.mjx announces its opti
 
 from envs import mjx_contacts
 
+# MJX's implementations of the physics: "jax" (the default) and "warp" (MuJoCo Warp, envs/warp_physics.py).
+PHYSICS = ("jax", "warp")
+
 
 def gymnasium_asset(xml_file: str) -> str:
     """Path of one of the model files shipped with Gymnasium's MuJoCo environments."""
@@ -55,14 +58,18 @@ class MjxEnv(Env):
     max_solver_iterations: int = 10
     max_ls_iterations: int = 4
 
-    def __init__(self):
+    def __init__(self, physics: str = "jax"):
+        if physics not in PHYSICS:
+            raise ValueError(f"unknown physics {physics!r}; choose one of {', '.join(PHYSICS)}")
+        self.physics = physics
         mjx_contacts.install()
         self.mj_model = mujoco.MjModel.from_xml_path(gymnasium_asset(self.xml_file))
         self.configure_model(self.mj_model)
         opt = self.mj_model.opt
         opt.iterations = min(opt.iterations, self.max_solver_iterations)
         opt.ls_iterations = min(opt.ls_iterations, self.max_ls_iterations)
-        self.sys = mjx.put_model(self.mj_model)
+        if physics == "jax":
+            self.sys = mjx.put_model(self.mj_model)
         self.init_qpos = np.array(self.mj_model.qpos0)
         self.init_qvel = np.zeros(self.mj_model.nv)
         self.dt = float(self.mj_model.opt.timestep) * self.frame_skip
@@ -70,7 +77,16 @@ class MjxEnv(Env):
         self.action_low, self.action_high = ctrl_range[:, 0], ctrl_range[:, 1]
         data = mujoco.MjData(self.mj_model)
         mujoco.mj_forward(self.mj_model, data)
-        self._observation_size = int(self.observation(_CData(data)).shape[-1])
+        read = _CData(data)
+        self._observation_size = int(self.observation(read).shape[-1])
+        self.reward(read, read, jnp.zeros(self.mj_model.nu))
+        if physics == "warp":
+            from envs.warp_physics import WarpPhysics
+
+            # The warp state keeps what the observation and the reward were seen to read.
+            self.warp = WarpPhysics(
+                self.mj_model, self.frame_skip, read.names_read, self.observes_contact_forces
+            )
 
     def render_scene(self):
         """(MuJoCo model, pipeline state -> qpos) for drawing an episode with MuJoCo's renderer."""
@@ -99,6 +115,11 @@ class MjxEnv(Env):
 
     def reset_to(self, qpos: jax.Array, qvel: jax.Array) -> State:
         """The state Gymnasium's `set_state(qpos, qvel)` produces: data reset, then mj_forward."""
+        if self.physics == "warp":
+            data = self.warp.reset({"qpos": jnp.asarray(qpos), "qvel": jnp.asarray(qvel)})
+            dtype = data.qpos.dtype
+            data = data.replace(qpos=jnp.asarray(qpos, dtype))  # as set, as below
+            return self._first_state(data)
         data = mjx.make_data(self.sys)
         dtype = data.qpos.dtype
         data = data.replace(qpos=jnp.asarray(qpos, dtype), qvel=jnp.asarray(qvel, dtype))
@@ -108,7 +129,10 @@ class MjxEnv(Env):
         # slightly non-unit. The first observation keeps them as set; the first step normalises
         # them in both engines.
         data = data.replace(qpos=jnp.asarray(qpos, dtype))
-        zero = jnp.zeros((), dtype)
+        return self._first_state(data)
+
+    def _first_state(self, data) -> State:
+        zero = jnp.zeros((), data.qpos.dtype)
         metrics = {name: zero for name in self.metric_names}
         return State(
             pipeline_state=data, obs=self.observation(data), reward=zero, done=zero, metrics=metrics, info={}
@@ -128,6 +152,8 @@ class MjxEnv(Env):
 
     def simulate(self, data, action: jax.Array):
         data = data.replace(ctrl=jnp.asarray(action, data.ctrl.dtype))
+        if self.physics == "warp":
+            return self.warp.step(data)
         if jax.config.jax_enable_x64:
             # In float64 MJX's contact data mixes int32 and int64, which a loop carry rejects, so the
             # parity checks (float64) unroll the frame skip.
@@ -169,10 +195,14 @@ class MjxEnv(Env):
 
 
 class _CData:
-    """Lets `observation` run once on a C MjData to learn the observation size."""
+    """Lets `observation` and `reward` run once on a C MjData: to learn the observation size, and
+    which fields of the physics state they read (`names_read`)."""
 
     def __init__(self, data):
         self._data = data
+        self.names_read: list[str] = []
 
     def __getattr__(self, name):
+        if name not in self.names_read:
+            self.names_read.append(name)
         return jnp.asarray(getattr(self._data, name))

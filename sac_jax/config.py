@@ -22,6 +22,7 @@ Optimizer = Literal["adam", "amsgrad"]
 MatmulPrecision = Literal["highest", "tensorfloat32", "bfloat16", "default"]
 ReplaySampling = Literal["uniform", "ere", "per"]
 DeviceMode = Literal["data", "seeds"]
+Physics = Literal["jax", "warp"]
 
 
 def choices(kind) -> tuple[str, ...]:
@@ -127,6 +128,9 @@ class TrainConfig:
 
     env: str = "ant"
     """Environment name (see `envs.names()`)."""
+    physics: Physics = "jax"
+    """MJX's implementation of the project's MuJoCo tasks' physics: jax, or warp (MuJoCo Warp's
+    kernels, pip install -e '.[warp]'; envs/warp_physics.py). The same task either way."""
     seed: int = 0
     """Seed of the first agent; agent k uses seed + k."""
     num_seeds: int = 1

@@ -55,6 +55,10 @@ def validate(config: TrainConfig) -> None:
         envs.check_name(config.env)
     except envs.UnknownEnvError as e:
         raise ConfigError(f"--env: {e}") from None
+    try:
+        envs.check_physics(config.env, config.physics)
+    except envs.UnknownEnvError as e:
+        raise ConfigError(f"--physics: {e}") from None
     for name in (
         "num_seeds",
         "total_steps",

@@ -63,6 +63,12 @@ CASES = [
         ["--preset 'fastest'", "classic, classic-parallel, fast"],
     ),
     ("zero envs", "new", [*PENDULUM, "--num-envs", "0"], ["--num-envs", "positive integer"]),
+    (
+        "warp physics on a task without MuJoCo",
+        "new",
+        [*PENDULUM, "--physics", "warp"],
+        ["--physics", "physics 'warp' is for the project's MuJoCo tasks", "not pendulum"],
+    ),
     ("negative total steps", "new", [*PENDULUM, "--total-steps", "-5"], ["--total-steps"]),
     ("zero seeds", "new", [*PENDULUM, "--num-seeds", "0"], ["--num-seeds"]),
     ("zero updates per step", "new", [*PENDULUM, "--updates-per-step", "0"], ["--updates-per-step"]),

@@ -53,7 +53,8 @@ def near_termination_states(gym_env, rng, before: int, tries: int = 20):
 
 
 def put_like(mj_model, reference, mj_data):
-    """`mj_data` moved to MJX with the dtypes of `reference`, an MJX Data of the same model.
+    """`mj_data` moved to MJX with the dtypes of `reference`, an MJX Data of the same model (or, for
+    the warp physics, its fields as a `PhysicsState` like `reference`).
 
     `compare` compiles the step once, for the env's own state (about 40 s on a CPU), and runs it on
     both; under float64 `mjx.put_data` gives the contacts' geom ids as int32 where the env's state
@@ -61,6 +62,10 @@ def put_like(mj_model, reference, mj_data):
     import jax
     from mujoco import mjx
 
+    from envs.warp_physics import PhysicsState
+
+    if isinstance(reference, PhysicsState):
+        return PhysicsState.from_c(mj_data, like=reference)
     return jax.tree.map(lambda ref, x: x.astype(ref.dtype), reference, mjx.put_data(mj_model, mj_data))
 
 
@@ -74,15 +79,18 @@ def gymnasium_env(task: str, solver=None):
     return gym_env
 
 
-def compare(task: str, starts: int, steps: int, seed: int, project_solver: bool = False) -> dict:
+def compare(
+    task: str, starts: int, steps: int, seed: int, project_solver: bool = False, physics: str = "jax"
+) -> dict:
     """With `project_solver`, Gymnasium's C model uses the project's solver (Humanoid: Newton, not
-    PGS), so that what is compared is the task's definition, not the two solvers' answers."""
+    PGS), so that what is compared is the task's definition, not the two solvers' answers.
+    `physics`: MJX's implementation the project's env steps with ("jax" or "warp")."""
     import jax
     import mujoco
 
     import envs
 
-    env = envs.make(task)
+    env = envs.make(task, physics=physics)
     solver = env.mj_model.opt.solver if project_solver else None
     gym_env = gymnasium_env(task, solver)
     reset_to = jax.jit(env.reset_to)
@@ -152,7 +160,13 @@ def compare(task: str, starts: int, steps: int, seed: int, project_solver: bool 
                 nudged_obs_err=nudged_obs_err,
             )
         )
-    return dict(task=task, x64=bool(jax.config.jax_enable_x64), project_solver=project_solver, runs=runs)
+    return dict(
+        task=task,
+        x64=bool(jax.config.jax_enable_x64),
+        project_solver=project_solver,
+        physics=physics,
+        runs=runs,
+    )
 
 
 def main() -> None:
@@ -164,8 +178,11 @@ def main() -> None:
     parser.add_argument(
         "--project-solver", action="store_true", help="give Gymnasium's model the project's solver"
     )
+    parser.add_argument("--physics", choices=("jax", "warp"), default="jax", help="MJX's implementation")
     args = parser.parse_args()
-    print(json.dumps(compare(args.task, args.starts, args.steps, args.seed, args.project_solver)))
+    print(
+        json.dumps(compare(args.task, args.starts, args.steps, args.seed, args.project_solver, args.physics))
+    )
 
 
 if __name__ == "__main__":

@@ -42,7 +42,7 @@ def default_run_dir(config: TrainConfig) -> str:
 def _build(config: TrainConfig) -> Job:
     """Environment and compiled-function builders, and the memory check; compiles nothing."""
     t0 = time.perf_counter()
-    env = envs.make(config.env)
+    env = envs.make(config.env, physics=config.physics)
     trainer = make_trainer(config, env)
     shapes = jax.eval_shape(trainer.init, agent_keys(config))
     example = replay.transition_spec(trainer.obs_size, trainer.action_size)
