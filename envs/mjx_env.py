@@ -79,11 +79,12 @@ class MjxEnv(Env):
         mujoco.mj_forward(self.mj_model, data)
         read = _CData(data)
         self._observation_size = int(self.observation(read).shape[-1])
-        self.reward(read, read, jnp.zeros(self.mj_model.nu))
         if physics == "warp":
             from envs.warp_physics import WarpPhysics
 
-            # The warp state keeps what the observation and the reward were seen to read.
+            # The warp state keeps what the observation and the reward were seen to read (traced
+            # code branches on the task's settings only, never on the data, so one call sees all).
+            self.reward(read, read, jnp.zeros(self.mj_model.nu))
             self.warp = WarpPhysics(
                 self.mj_model, self.frame_skip, read.names_read, self.observes_contact_forces
             )
