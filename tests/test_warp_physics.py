@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 
 import jax
 import jax.numpy as jnp
@@ -19,10 +20,23 @@ from envs.warp_physics import PhysicsState
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 needs_warp = pytest.mark.skipif(importlib.util.find_spec("warp") is None, reason="warp-lang is not installed")
 
-# Synced steps against Gymnasium in float32 (Warp has no float64), 2 starts x 50 steps: the largest
-# differences measured were 2.7e-4 / 6e-6 (HalfCheetah) and 7.5e-5 / 1.2e-5 (Ant), against 2.1e-4 /
-# 5e-6 and 1.8e-4 / 1.9e-5 for the JAX implementation in float32. Observations reach about 10.
-SYNCED_OBS, SYNCED_REWARD = 1e-3, 1e-4
+# Synced steps against Gymnasium in float32 (Warp has no float64), 2 starts x 50 steps, largest
+# observation / reward differences measured on a CPU, warp against the JAX implementation in float32:
+# HalfCheetah 2.7e-4 / 6e-6 against 2.1e-4 / 5e-6; Ant 7.5e-5 / 1.2e-5 against 1.8e-4 / 1.9e-5;
+# Hopper 2.1e-6 / 4.1e-6 against 6.4e-6 / 4.1e-6; Walker2d 1.2e-4 / 5.4e-6 against 5.6e-5 / 3.3e-6;
+# InvertedPendulum 1.3e-6 / 0; InvertedDoublePendulum 2.0e-4 / 1.3e-5. Humanoid (both with Newton in
+# place of its PGS), whose observation holds contact forces of hundreds of newtons: 7.0e-3 / 1.3e-5
+# against 5.4e-2 / 2.9e-5, the JAX implementation's foot-pelvis contact difference
+# (envs/locomotion.py) absent on Warp.
+SYNCED = {
+    "halfcheetah": (1e-3, 1e-4),
+    "ant": (1e-3, 1e-4),
+    "hopper": (1e-4, 1e-4),
+    "walker2d": (1e-3, 1e-4),
+    "inverted_pendulum": (1e-4, 1e-4),
+    "inverted_double_pendulum": (1e-3, 1e-4),
+    "humanoid": (5e-2, 1e-4),
+}
 
 
 def test_the_physics_state_is_a_pytree_read_like_mjx_data():
@@ -51,38 +65,50 @@ def test_without_warp_lang_the_warp_physics_says_what_to_install():
         envs.make("ant", physics="warp")
 
 
+def _parity_process(task: str):
+    """(process, stdout file, stderr file): files, not pipes, so that a process waited on after
+    another never blocks on a full pipe."""
+    flags = ["--project-solver"] if task == "humanoid" else []
+    out, err = tempfile.TemporaryFile("w+"), tempfile.TemporaryFile("w+")
+    process = subprocess.Popen(
+        [sys.executable, "benchmarks/physics/gym_parity.py", task, "--starts", "2", "--steps", "50",
+         "--physics", "warp", *flags],
+        cwd=ROOT, text=True, env={k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"},
+        stdout=out, stderr=err,
+    )  # fmt: skip
+    return process, out, err
+
+
 @pytest.fixture(scope="module")
 def warp_parity():
-    """Gymnasium parity reports of the warp physics, both tasks' subprocesses started at once."""
-    processes = {
-        task: subprocess.Popen(
-            [sys.executable, "benchmarks/physics/gym_parity.py", task, "--starts", "2", "--steps", "50",
-             "--physics", "warp"],
-            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-            env={k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"},
-        )
-        for task in ("halfcheetah", "ant")
-    }  # fmt: skip
-    reports = {}
-    for task, process in processes.items():
-        out, err = process.communicate(timeout=900)
-        assert process.returncode == 0, err[-2000:]
-        reports[task] = json.loads(out.strip().splitlines()[-1])
+    """Gymnasium parity reports of the warp physics by task, two subprocesses at a time (each
+    spends most of its time compiling on one core)."""
+    waiting, running, reports = list(SYNCED), [], {}
+    while waiting or running:
+        while waiting and len(running) < 2:
+            task = waiting.pop(0)
+            running.append((task, _parity_process(task)))
+        task, (process, out, err) = running.pop(0)
+        process.wait(timeout=900)
+        out.seek(0), err.seek(0)
+        assert process.returncode == 0, err.read()[-2000:]
+        reports[task] = json.loads(out.read().strip().splitlines()[-1])
     return reports
 
 
 @needs_warp
-@pytest.mark.parametrize("task", ["halfcheetah", "ant"])
+@pytest.mark.parametrize("task", list(SYNCED))
 def test_warp_steps_match_gymnasium_from_its_exact_states(task, warp_parity):
     """Synced steps (each from Gymnasium's own state): physics, observation (Ant's contact forces,
     from the generated rne_postconstraint, included), reward and termination. The free runs are not
     checked: in float32 both implementations drift from C as far as the chaos amplifies rounding."""
     report = warp_parity[task]
+    obs_tol, reward_tol = SYNCED[task]
     assert report["physics"] == "warp" and not report["x64"]
     for run in report["runs"]:
         assert run["steps"] == 50
-        assert max(run["synced_obs_err"]) < SYNCED_OBS, (run["kind"], max(run["synced_obs_err"]))
-        assert max(run["synced_reward_err"]) < SYNCED_REWARD, (run["kind"], max(run["synced_reward_err"]))
+        assert max(run["synced_obs_err"]) < obs_tol, (run["kind"], max(run["synced_obs_err"]))
+        assert max(run["synced_reward_err"]) < reward_tol, (run["kind"], max(run["synced_reward_err"]))
         assert run["synced_termination_mismatches"] == 0
 
 
