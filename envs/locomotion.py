@@ -18,6 +18,9 @@ and the sweep's first two action seeds give the same errors to the last digit; R
   Newton in C as well, one more difference remains, its cause not found: when a foot (a sphere)
   touches the pelvis (a capsule), MJX's contact point and normal agree with C's to rounding in some
   physics steps and differ by up to ~4e-5 in others, which moves accelerations by ~5e-2 in that step.
+  On MuJoCo Warp's collision (`physics="warp"`, envs/warp_physics.py) that difference is absent: in
+  float32, steps from Gymnasium's state agree to 7e-3 in observations against 5.4e-2 on MJX's JAX
+  implementation (tests/test_warp_physics.py).
 """
 
 from __future__ import annotations
