@@ -37,3 +37,12 @@ def test_rows_from_before_the_resets_field_count_as_resetting_every_step(tmp_pat
     assert sorted(r["env_steps_per_s"] for r in merged) == [1.0, 2.0]
     merged = merge_rows(path, "card", [dict(row("ant", 1024, 3.0), resets="every")])
     assert sorted(r["env_steps_per_s"] for r in merged) == [2.0, 3.0]
+
+
+def test_rows_from_before_the_physics_field_count_as_the_jax_physics(tmp_path):
+    path = str(tmp_path / "rows.json")
+    merge_rows(path, "card", [row("ant", 1024, 1.0)])  # an old row: no "physics"
+    merged = merge_rows(path, "card", [dict(row("ant", 1024, 2.0), physics="warp")])
+    assert len(merged) == 2
+    merged = merge_rows(path, "card", [dict(row("ant", 1024, 3.0), physics="jax")])
+    assert sorted(r["env_steps_per_s"] for r in merged) == [2.0, 3.0]

@@ -5,6 +5,7 @@ with Brax's MJX Ant beside the project's Ant in the same process.
     python benchmarks/perf/env_throughput.py --tasks ant brax-ant --batches 1024
     python benchmarks/perf/env_throughput.py --tasks ant --resets ended every   # what a reset costs
     python benchmarks/perf/env_throughput.py --compile-threads 3   # three rows compile at once
+    python benchmarks/perf/env_throughput.py --tasks ant --batches 1024 --physics jax warp   # MuJoCo Warp too
 
 Each measurement compiles a `lax.scan` of 100 auto-resetting steps with random actions in [-1, 1]
 (rescaled to the control range), runs it once to warm up, then times 3 runs. On a GPU a row's compile
@@ -57,6 +58,8 @@ def with_options(env, options: dict[str, float]):
         return env
     if not hasattr(env, "mj_model"):
         raise SystemExit(f"--option applies to the project's MJX tasks, not {type(env).__name__}")
+    if env.physics != "jax":
+        raise SystemExit("--option applies to the jax physics; leave it out with --physics warp")
     for name, value in options.items():
         setattr(env.mj_model.opt, name, type(getattr(env.mj_model.opt, name))(value))
     env.sys = mjx.put_model(env.mj_model)
@@ -72,6 +75,7 @@ class Prepared(NamedTuple):
     steps: int
     options: dict
     resets: str
+    physics: str
     reset: Any
     rollout: Any
     compile_s: float
@@ -83,13 +87,15 @@ def lower(
     steps: int = 100,
     options: dict | None = None,
     resets: str = "ended",
+    physics: str = "jax",
 ) -> Prepared:
     """Builds one row's env and traces its programs (in the calling thread: tracing holds the GIL,
     and MuJoCo's model loading is left to one thread). `resets` "ended" steps the batch as the
     training loop does (AutoReset.step_batch: resets computed only in steps where an episode ended),
-    "every" with `vmap(step)`, which computes a reset for every env at every step."""
+    "every" with `vmap(step)`, which computes a reset for every env at every step. `physics`: MJX's
+    implementation of the project's tasks ("jax" or "warp")."""
     t0 = time.perf_counter()
-    base = with_options(envs.make(task), options or {})
+    base = with_options(envs.make(task, physics=physics), options or {})
     env = wrappers.AutoReset(wrappers.TimeLimit(wrappers.ActionRescale(base), 1000))
     step = env.step_batch if resets == "ended" else jax.vmap(env.step)
 
@@ -105,7 +111,8 @@ def lower(
     reset = jax.jit(jax.vmap(env.reset)).lower(keys)
     states = jax.eval_shape(jax.vmap(env.reset), keys)
     traced = jax.jit(rollout).lower(states, jax.random.PRNGKey(1))
-    return Prepared(task, batch, steps, options or {}, resets, reset, traced, time.perf_counter() - t0)
+    elapsed = time.perf_counter() - t0
+    return Prepared(task, batch, steps, options or {}, resets, physics, reset, traced, elapsed)
 
 
 def compile_row(lowered: Prepared) -> Prepared:
@@ -141,6 +148,7 @@ def time_row(prepared: Prepared, repeats: int = 3) -> dict:
         env_steps_per_s=round(batch * steps / median, 1),
         options=prepared.options,
         resets=prepared.resets,
+        physics=prepared.physics,
         # XLA's flags change the compiled step (e.g. command buffers), so a row is keyed on them too.
         xla_flags=os.environ.get("XLA_FLAGS", ""),
     )
@@ -153,13 +161,15 @@ def measure(task: str, batch: int, steps: int = 100, repeats: int = 3, **kwargs)
 
 def merge_rows(path: str, device: str, rows: list[dict]) -> list[dict]:
     """Writes `rows` into the card's JSON file, replacing earlier rows of the same task, batch,
-    options, way of resetting and XLA flags, so that several invocations (one per variant, as on a
-    time-limited machine) add up."""
+    options, way of resetting, physics and XLA flags, so that several invocations (one per variant,
+    as on a time-limited machine) add up."""
 
     def key(row):
         options = json.dumps(row["options"], sort_keys=True)
-        # Rows from before the `resets` field were measured with a reset at every step.
-        return row["task"], row["batch"], options, row.get("resets", "every"), row.get("xla_flags", "")
+        # Rows from before the `resets` field were measured with a reset at every step, and rows
+        # from before the `physics` field on the jax physics.
+        resets, physics = row.get("resets", "every"), row.get("physics", "jax")
+        return row["task"], row["batch"], options, resets, physics, row.get("xla_flags", "")
 
     kept = []
     if os.path.exists(path):
@@ -195,6 +205,13 @@ def main() -> None:
         "every: a reset computed for every env at every step (jax.vmap of AutoReset.step)",
     )
     parser.add_argument(
+        "--physics",
+        nargs="*",
+        choices=["jax", "warp"],
+        default=["jax"],
+        help="MJX's implementation of the project's tasks (warp: pip install -e '.[warp]')",
+    )
+    parser.add_argument(
         "--compile-threads",
         type=int,
         default=1,
@@ -208,7 +225,13 @@ def main() -> None:
     device = getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform)
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, f"env_throughput-{device.replace(' ', '_')}.json")
-    plan = [(t, b, r) for t in args.tasks for b in args.batches for r in args.resets]
+    for physics in args.physics:
+        for task in args.tasks:
+            try:
+                envs.check_physics(task, physics)
+            except envs.UnknownEnvError as e:
+                parser.error(str(e))
+    plan = [(t, b, r, p) for t in args.tasks for b in args.batches for r in args.resets for p in args.physics]
     rows = []
     with ThreadPoolExecutor(args.compile_threads) as pool:
         # Rows compile in groups of --compile-threads at once; a group's rows are timed one by one
@@ -216,7 +239,7 @@ def main() -> None:
         for first in range(0, len(plan), args.compile_threads):
             group = plan[first : first + args.compile_threads]
             t0 = time.perf_counter()
-            lowered = [lower(task, batch, args.steps, options, resets) for task, batch, resets in group]
+            lowered = [lower(task, batch, args.steps, options, *how) for task, batch, *how in group]
             compiled = list(pool.map(compile_row, lowered))
             group_s = time.perf_counter() - t0
             for prepared in compiled:
@@ -227,13 +250,17 @@ def main() -> None:
                 # Saved row by row: a run stopped at a time limit keeps what it measured.
                 merged = merge_rows(path, device, rows[-1:])
     print(f"\nenv steps/s on {device} (jax {jax.__version__}); {len(merged)} rows in {path}, this run's:")
-    print(f"{'task':26} {'options':28} {'resets':>7} {'batch':>7} {'env steps/s':>14} {'compile s':>10}")
+    print(
+        f"{'task':26} {'physics':>7} {'options':28} {'resets':>7} {'batch':>7} {'env steps/s':>14} "
+        f"{'compile s':>10}"
+    )
     for row in rows:
         rate, compile_s = row["env_steps_per_s"], row["compile_and_first_s"]
         opts = ",".join(f"{k}={v}" for k, v in row["options"].items()) or "-"
         opts += " +XLA_FLAGS" if row["xla_flags"] else ""
         print(
-            f"{row['task']:26} {opts:28} {row['resets']:>7} {row['batch']:>7} {rate:>14,.0f} {compile_s:>10}"
+            f"{row['task']:26} {row['physics']:>7} {opts:28} {row['resets']:>7} {row['batch']:>7} "
+            f"{rate:>14,.0f} {compile_s:>10}"
         )
 
 
