@@ -46,8 +46,9 @@ with contextlib.redirect_stdout(io.StringIO()):
 # pass before it is read (qacc_warmstart only seeds the solver, as in C).
 STATE_FIELDS = ("qpos", "qvel", "act", "ctrl", "time", "qacc_warmstart")
 
-# Contacts allocated per world, and constraint rows per world. Ant's feet and legs on the floor
-# need at most about 20 contacts (4 contact dimensions each, pyramidal cone); the budgets leave room.
+# Contacts allocated per world, and constraint rows per world. In MuJoCo C, over 20 episodes of 300
+# env steps of random controls each, the most seen at once were 5 contacts and 24 rows (Ant), 12
+# and 49 (Humanoid), 8 and 32 (Walker2d): the budgets leave five times that.
 CONTACTS_PER_WORLD = 64
 CONSTRAINTS_PER_WORLD = 256
 
@@ -155,8 +156,9 @@ def _field(data, name: str):
 
 
 class WarpPhysics:
-    """One project task's physics on MuJoCo Warp: `reset(qpos, qvel)` and `step(state, ctrl)` map one
-    world's `PhysicsState` to the next, holding `STATE_FIELDS` plus the task's `read_fields`."""
+    """One project task's physics on MuJoCo Warp, for one world (vmappable): `reset({"qpos": ...,
+    "qvel": ...})` gives its first `PhysicsState`, `step(state)` the next after the frame skip (with
+    the state's ctrl); each holds `STATE_FIELDS` plus the task's `read_fields`."""
 
     def __init__(self, mj_model: mujoco.MjModel, frame_skip: int, read_fields, contact_forces: bool):
         require_warp()
@@ -207,8 +209,12 @@ class WarpPhysics:
 
 
 def shim_dir() -> str:
+    """Where the generated wrappers live: one directory per installed mujoco-mjx, whose generator
+    and MuJoCo Warp copy they are made from."""
+    from importlib.metadata import version
+
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "sac-jax", f"mjx-warp-shims-{mujoco.__version__}")
+    return os.path.join(base, "sac-jax", f"mjx-warp-shims-{version('mujoco-mjx')}")
 
 
 @functools.cache
