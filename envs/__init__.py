@@ -33,6 +33,11 @@ _BRAX_MJX = (
 )
 
 
+# MJX's implementations of the project's MuJoCo tasks' physics: "jax" (the default) and "warp"
+# (MuJoCo Warp, envs/warp_physics.py).
+PHYSICS = ("jax", "warp")
+
+
 class UnknownEnvError(ValueError):
     pass
 
@@ -152,8 +157,8 @@ def check_physics(name: str, physics: str) -> None:
     """Whether the task `name` can run on MJX's implementation `physics` ("jax" or "warp")."""
     if physics == "jax":
         return
-    if physics != "warp":
-        raise UnknownEnvError(f"unknown physics {physics!r}; choose jax or warp")
+    if physics not in PHYSICS:
+        raise UnknownEnvError(f"unknown physics {physics!r}; choose one of {', '.join(PHYSICS)}")
     if name not in _GYM_TASKS:
         raise UnknownEnvError(
             f"physics 'warp' is for the project's MuJoCo tasks ({', '.join(_GYM_TASKS)}), not {name}; "

@@ -25,10 +25,7 @@ with contextlib.redirect_stdout(io.StringIO()):  # mujoco.mjx announces its opti
     import mujoco
     from mujoco import mjx
 
-from envs import mjx_contacts
-
-# MJX's implementations of the physics: "jax" (the default) and "warp" (MuJoCo Warp, envs/warp_physics.py).
-PHYSICS = ("jax", "warp")
+from envs import PHYSICS, mjx_contacts
 
 
 def gymnasium_asset(xml_file: str) -> str:

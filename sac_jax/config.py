@@ -130,7 +130,8 @@ class TrainConfig:
     """Environment name (see `envs.names()`)."""
     physics: Physics = "jax"
     """MJX's implementation of the project's MuJoCo tasks' physics: jax, or warp (MuJoCo Warp's
-    kernels, pip install -e '.[warp]'; envs/warp_physics.py). The same task either way."""
+    kernels, pip install -e '.[warp]'; envs/warp_physics.py). The same task either way, so the
+    tools that load a trained run (play, evaluate, export) step it on jax, needing no warp-lang."""
     seed: int = 0
     """Seed of the first agent; agent k uses seed + k."""
     num_seeds: int = 1

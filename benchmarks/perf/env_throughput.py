@@ -207,7 +207,7 @@ def main() -> None:
     parser.add_argument(
         "--physics",
         nargs="*",
-        choices=["jax", "warp"],
+        choices=envs.PHYSICS,
         default=["jax"],
         help="MJX's implementation of the project's tasks (warp: pip install -e '.[warp]')",
     )

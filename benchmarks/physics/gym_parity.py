@@ -25,6 +25,7 @@ import json
 
 import numpy as np
 
+from envs import PHYSICS
 from envs.originals import GYMNASIUM_IDS as GYM_IDS
 
 # How far apart the nudged Gymnasium run starts, in every qpos entry.
@@ -178,7 +179,7 @@ def main() -> None:
     parser.add_argument(
         "--project-solver", action="store_true", help="give Gymnasium's model the project's solver"
     )
-    parser.add_argument("--physics", choices=("jax", "warp"), default="jax", help="MJX's implementation")
+    parser.add_argument("--physics", choices=PHYSICS, default="jax", help="MJX's implementation")
     args = parser.parse_args()
     print(
         json.dumps(compare(args.task, args.starts, args.steps, args.seed, args.project_solver, args.physics))

@@ -25,7 +25,7 @@ class Episodes(NamedTuple):
 
 def run_episodes(policy: Policy, episodes: int, key: jax.Array, video: bool, html: bool) -> Episodes:
     config = policy.config
-    env = envs.make(config.env, physics=config.physics)
+    env = envs.make(config.env)
     episode_env = wrappers.TimeLimit(env, config.episode_length)
     if study.program_time_feature(config):  # the observation the agents were trained on
         episode_env = wrappers.TimeFeature(episode_env, config.episode_length)

@@ -53,7 +53,7 @@ def load_policy(run_dir: str, seed_index: int = 0, checkpoint: int | None = None
         if config.variants:
             trained = f"{config.num_agents} agents ({config.num_variants} variants x {trained})"
         raise CheckpointError(f"--seed-index {seed_index} is out of range: the run trained {trained}")
-    env = envs.make(config.env, physics=config.physics)
+    env = envs.make(config.env)
     obs_size = wrap_for_training(env, config).observation_size
     agent = make_agent(config.sac, obs_size, env.action_size, **study.agent_options(config))
     store = CheckpointStore(run_dir, create=False)
