@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import re
 
 import jax
 import jax.numpy as jnp
@@ -36,6 +37,25 @@ def gymnasium_asset(xml_file: str) -> str:
     # which a task that only reads the model file has no use for.
     package = importlib.util.find_spec("gymnasium.envs.mujoco").submodule_search_locations[0]
     return os.path.join(package, "assets", xml_file)
+
+
+def load_gymnasium_model(xml_file: str) -> mujoco.MjModel:
+    """Gymnasium's model, compiled as Gymnasium compiles it, without MuJoCo's deprecation warning.
+
+    HalfCheetah's file sets `settotalmass`, which MuJoCo 4 compiles with a warning on the terminal
+    and in a MUJOCO_LOG.TXT written to the working directory. Scaling the compiled model's masses
+    with `mj_setTotalmass` and recomputing its constants, as the warning advises, gives the same
+    model to the bit (a test compares every array)."""
+    path = gymnasium_asset(xml_file)
+    with open(path) as f:
+        xml = f.read()
+    total_mass = re.search(r'\ssettotalmass="([^"]+)"', xml)
+    if total_mass is None:
+        return mujoco.MjModel.from_xml_path(path)
+    model = mujoco.MjModel.from_xml_string(xml.replace(total_mass.group(0), ""))
+    mujoco.mj_setTotalmass(model, float(total_mass.group(1)))
+    mujoco.mj_setConst(model, mujoco.MjData(model))
+    return model
 
 
 class MjxEnv(Env):
@@ -60,7 +80,7 @@ class MjxEnv(Env):
             raise ValueError(f"unknown physics {physics!r}; choose one of {', '.join(PHYSICS)}")
         self.physics = physics
         mjx_contacts.install()
-        self.mj_model = mujoco.MjModel.from_xml_path(gymnasium_asset(self.xml_file))
+        self.mj_model = load_gymnasium_model(self.xml_file)
         self.configure_model(self.mj_model)
         opt = self.mj_model.opt
         opt.iterations = min(opt.iterations, self.max_solver_iterations)

@@ -52,6 +52,13 @@ STATE_FIELDS = ("qpos", "qvel", "act", "ctrl", "time", "qacc_warmstart")
 CONTACTS_PER_WORLD = 64
 CONSTRAINTS_PER_WORLD = 256
 
+# Warp prints a warning from inside its kernels whenever a world overflows a budget, once per env
+# step. The solver's and line search's iteration caps (`MjxEnv.max_solver_iterations`) are reached
+# on purpose, as on the JAX implementation, and often (HalfCheetah and Walker2d under random
+# controls): their warnings would fill a training run's terminal. Those two are left out; the
+# contact and constraint budgets' warnings stay, since a world over them drops contacts.
+ITERATION_LIMIT_FLAGS = 512 | 1024  # mujoco_warp's OverflowType.ITERATIONS | LS_ITERATIONS
+
 
 class MissingWarpError(ImportError):
     pass
@@ -147,6 +154,12 @@ def _for_all_worlds(batched_fn):
     return one_world
 
 
+def _without_iteration_warnings(model):
+    option = model.opt._impl
+    quieter = option.replace(warn_overflow=option.warn_overflow & ~ITERATION_LIMIT_FLAGS)
+    return model.replace(opt=model.opt.replace(_impl=quieter))
+
+
 def _field(data, name: str):
     """A field of MJX's warp `Data`: most are public, some (cfrc_ext, cinert) sit in `_impl`."""
     try:
@@ -163,7 +176,7 @@ class WarpPhysics:
     def __init__(self, mj_model: mujoco.MjModel, frame_skip: int, read_fields, contact_forces: bool):
         require_warp()
         self.mj_model = mj_model
-        self.model = mjx.put_model(mj_model, impl="warp")
+        self.model = _without_iteration_warnings(mjx.put_model(mj_model, impl="warp"))
         self.frame_skip = frame_skip
         self.contact_forces = contact_forces
         self.fields = tuple(dict.fromkeys((*STATE_FIELDS, *read_fields)))

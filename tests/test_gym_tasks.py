@@ -1,5 +1,7 @@
 """The project's MJX tasks: sizes, the Env interface, batching, episodes."""
 
+import os
+
 import gymnasium as gym
 import jax
 import jax.numpy as jnp
@@ -32,6 +34,28 @@ def test_sizes_and_control_range_match_gymnasium_v5(task):
     np.testing.assert_allclose(low, space.low, rtol=1e-7)
     np.testing.assert_allclose(high, space.high, rtol=1e-7)
     assert gym.make(GYM_IDS[task]).observation_space.shape == (env.observation_size,)
+
+
+@pytest.mark.parametrize("task", sorted(SIZES))
+def test_the_model_is_gymnasiums_to_the_bit_loaded_without_a_warning(task, tmp_path, monkeypatch, capfd):
+    import mujoco
+
+    from envs.mjx_env import gymnasium_asset, load_gymnasium_model
+
+    xml_file = envs.make(task).xml_file
+    monkeypatch.chdir(tmp_path)  # where MuJoCo would write its MUJOCO_LOG.TXT
+    capfd.readouterr()
+    ours = load_gymnasium_model(xml_file)
+    assert capfd.readouterr() == ("", "") and not os.listdir(tmp_path)
+    gymnasiums = mujoco.MjModel.from_xml_path(gymnasium_asset(xml_file))
+    compared = 0
+    for name in dir(gymnasiums):
+        value = getattr(gymnasiums, name, None)
+        if isinstance(value, np.ndarray) and value.dtype.kind in "fiub":
+            np.testing.assert_array_equal(getattr(ours, name), value, err_msg=name)
+            compared += 1
+    assert compared > 100
+    assert ours.opt.timestep == gymnasiums.opt.timestep and ours.nbody == gymnasiums.nbody
 
 
 def test_ant_without_hip_contacts_drops_the_hip_capsules_floor_contacts_only():

@@ -131,6 +131,37 @@ def test_warp_worlds_batched_or_nested_step_as_one_world_does():
     assert isinstance(flat.pipeline_state, PhysicsState) and flat.pipeline_state.qpos.shape == (4, 9)
 
 
+def _random_rollout(env, worlds: int, steps: int):
+    def step(state, key):
+        action = jax.random.uniform(key, (worlds, env.action_size), minval=-1.0, maxval=1.0)
+        return jax.vmap(env.step)(state, action), None
+
+    state = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), worlds))
+    keys = jax.random.split(jax.random.PRNGKey(1), steps)
+    return jax.block_until_ready(jax.jit(lambda s: jax.lax.scan(step, s, keys)[0])(state))
+
+
+@needs_warp
+def test_iteration_caps_step_quietly_and_an_overflowing_contact_budget_warns(capfd, monkeypatch):
+    """HalfCheetah under random controls reaches the line search's cap (4 iterations, as on the JAX
+    implementation) within 800 world-steps, which Warp would announce from its kernels; a world
+    over its contact budget still says so."""
+    import ctypes
+
+    def printed() -> str:
+        ctypes.CDLL(None).fflush(None)  # Warp's kernels print through C's buffered stdout
+        return capfd.readouterr().out
+
+    printed()
+    _random_rollout(envs.make("halfcheetah", physics="warp"), worlds=8, steps=100)
+    assert "limit reached" not in printed()
+    from envs import warp_physics
+
+    monkeypatch.setattr(warp_physics, "CONTACTS_PER_WORLD", 2)
+    _random_rollout(envs.make("humanoid", physics="warp"), worlds=1, steps=30)
+    assert "overflow - please increase" in printed()
+
+
 @needs_warp
 @pytest.mark.slow
 def test_a_warp_run_trains_and_records_its_physics(tmp_path):
