@@ -129,9 +129,9 @@ class TrainConfig:
     env: str = "ant"
     """Environment name (see `envs.names()`)."""
     physics: Physics = "jax"
-    """MJX's implementation of the project's MuJoCo tasks' physics: jax, or warp (MuJoCo Warp's
-    kernels, pip install -e '.[warp]'; envs/warp_physics.py). The same task either way, so the
-    tools that load a trained run (play, evaluate, export) step it on jax, needing no warp-lang."""
+    """Physics of the project's MuJoCo tasks: MJX's jax implementation, or warp for the kernels
+    of MuJoCo Warp after pip install -e '.[warp]' (envs/warp_physics.py). The task is the same
+    either way, and so play, evaluate and export step a trained run on jax without warp-lang."""
     seed: int = 0
     """Seed of the first agent; agent k uses seed + k."""
     num_seeds: int = 1
