@@ -130,8 +130,8 @@ class TrainConfig:
     """Environment name (see `envs.names()`)."""
     physics: Physics = "jax"
     """Physics of the project's MuJoCo tasks: MJX's jax implementation, or warp for the kernels
-    of MuJoCo Warp after pip install -e '.[warp]' (envs/warp_physics.py). The task is the same
-    either way, and so play, evaluate and export step a trained run on jax without warp-lang."""
+    of MuJoCo Warp, with the package's warp extra installed (envs/warp_physics.py). The task is
+    the same either way, and so play, evaluate and export step a trained run on jax."""
     seed: int = 0
     """Seed of the first agent; agent k uses seed + k."""
     num_seeds: int = 1
