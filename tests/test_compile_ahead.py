@@ -42,11 +42,14 @@ def test_a_run_compiles_its_chunk_once_and_trains_as_without_compiling_ahead(tmp
     assert runs.progress_rows(tmp_path / "ahead") == runs.progress_rows(tmp_path / "alone")
 
 
-def test_a_fused_run_compiles_nothing_ahead(tmp_path, monkeypatch):
+def test_a_fused_run_compiles_nothing_ahead_and_its_chunk_once(tmp_path, monkeypatch, compiles):
+    """Nothing comes before a fused run's first chunk to compile beside; its compile, timed apart
+    from its run (`ChunkDriver._compile_chunk`), is the one the chunk's calls use."""
     started = []
     monkeypatch.setattr(compile_ahead, "start", lambda *args: started.append(args))
     run.start(runs.config(tmp_path / "run", total_steps=2000, fused_eval=True), console=QUIET)
     assert started == []
+    assert compiles["jit(fused_chunk_one)"] == 1
 
 
 def test_the_spec_of_an_uncommitted_array_has_no_sharding_and_a_committed_one_keeps_it():

@@ -7,8 +7,8 @@
 
 Trains the seeds vmapped in one program (`train.py`'s loop, evaluation after every chunk) until the
 end of the preset's steps or the wall-clock budget: no chunk begins that would end past it with the
-evaluations under way at the stop, which then finish (from the last chunk's time; the first, which
-compiles, always runs: `stop_by` in sac_jax/run/driver.py). It writes no checkpoint, which at
+evaluations under way at the stop, which then finish (judged by the last chunk's time without its
+compile; the first chunk always runs: `stop_by` in sac_jax/run/driver.py). It writes no checkpoint, which at
 these replay sizes takes minutes. A seed reaches the target at the first evaluation whose mean
 deterministic return is at least `--target`; the time is the run's wall time at that row, when the
 agent had trained that far. With fused evaluation (the locomotion presets) that row's episodes end

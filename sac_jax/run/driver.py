@@ -143,7 +143,12 @@ class ChunkDriver:
         # written after it, would end later. A checkpoint holds the whole carry, the replay's
         # unfilled rows included, and takes about as long whatever they hold.
         self.stop_by = stop_by
+        # A chunk's time without its program's compile, which only the first chunk of a process
+        # waits for: on an H200 the fast preset's first Ant chunk took 206 s, its compile more
+        # than half of it, and judged by it a 360 s budget ran one chunk where two fitted.
         self.last_chunk_s: float | None = None
+        self.chunk_compiled = False
+        self.chunk_compile_s = 0.0
         self.save_s = resources.tree_bytes(job.carry_shapes) / WRITE_BYTES_PER_S + SAVE_OVERHEAD_S
         if not checkpoints:
             self.save_s = 0.0
@@ -272,8 +277,8 @@ class ChunkDriver:
     def next_chunk_overruns(self) -> bool:
         """Whether the next chunk and a checkpoint after it (and the evaluations under way, where
         they finish after it: after the last chunk, or at any stop of a run that writes no
-        checkpoint) would end past `stop_by`, from the last chunk's time (the first chunk, which
-        compiles, always runs)."""
+        checkpoint) would end past `stop_by`, from the last chunk's time without its compile
+        (the first chunk always runs)."""
         if self.stop_by is None or self.last_chunk_s is None:
             return False
         after = self.last_chunk_s + self.save_s
@@ -287,8 +292,12 @@ class ChunkDriver:
         """The next chunk's carry and metrics; `_ChunkNotRun` where a stop signal failed its
         compile, leaving the run as it was before the chunk."""
         inputs = self.evaluation.chunk_inputs(self.chunk)
+        started = time.perf_counter()
         self.wait_for_chunk_compile()
         try:
+            if not self.chunk_compiled:
+                self._compile_chunk(inputs)
+            self.chunk_compile_s = time.perf_counter() - started
             return self.trainer.train_chunk(self.carry, *inputs)
         except jax.errors.JaxRuntimeError:
             # A failure of the chunk's run, not its compile, may have consumed the donated carry:
@@ -300,6 +309,14 @@ class ChunkDriver:
             # The compile failed, so nothing ran: self.carry is the previous chunk's.
             self.evaluation.undo_chunk()
             raise _ChunkNotRun from None
+
+    def _compile_chunk(self, inputs: tuple) -> None:
+        """Compiles the chunk's program before its first call, which then finds it compiled (as
+        after `compile_chunk_ahead`), so that the compile can be timed apart from the run."""
+        lower = getattr(self.trainer.train_chunk, "lower", None)
+        if lower is not None:
+            lower(self.carry, *inputs).compile()
+        self.chunk_compiled = True
 
     def compile_chunk_ahead(self) -> None:
         """Starts the first chunk's compile beside the warm-up and evaluation that come before it,
@@ -330,7 +347,7 @@ class ChunkDriver:
         due = chunk % self.checkpoint_chunks == 0 or last
         if due and self.saved_chunk != chunk and not (last and self.evaluation.last_checkpoint_waits):
             self.save(chunk)
-        self.last_chunk_s = time.perf_counter() - t0
+        self.last_chunk_s = time.perf_counter() - t0 - self.chunk_compile_s
         return last_return, rate
 
 
