@@ -144,8 +144,7 @@ class ChunkDriver:
         # unfilled rows included, and takes about as long whatever they hold.
         self.stop_by = stop_by
         # A chunk's time without its program's compile, which only the first chunk of a process
-        # waits for: on an H200 the fast preset's first Ant chunk took 206 s, its compile more
-        # than half of it, and judged by it a 360 s budget ran one chunk where two fitted.
+        # waits for: on an H200 the fast preset's first Ant chunk took 164 s, the next 38 s.
         self.last_chunk_s: float | None = None
         self.chunk_compiled = False
         self.chunk_compile_s = 0.0
