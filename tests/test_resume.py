@@ -424,14 +424,22 @@ def test_a_run_that_keeps_no_checkpoint_writes_none_even_at_a_stop(reference, tm
     assert len(rows) > 1 and rows == runs.progress_rows(reference.run_dir)[: len(rows)]
 
 
-def test_the_time_limit_judges_the_next_chunk_by_the_last_ones_time_less_its_compile(tmp_path, monkeypatch):
+@pytest.mark.parametrize("fused_eval", [True, False], ids=["compiled-first", "compiled-ahead"])
+def test_the_time_limit_judges_the_next_chunk_by_the_last_ones_time_less_its_compile(
+    tmp_path, monkeypatch, fused_eval
+):
     """The first chunk waits for its program's compile, which the chunks after it do not: a compile
-    made 8 s longer leaves the first chunk's measured time as short as the second's."""
-    compile_chunk = driver.ChunkDriver._compile_chunk
+    made 8 s longer leaves the first chunk's measured time as short as the second's. A fused run
+    compiles the chunk just before its first call; a separate one waits for the compile begun
+    beside its warm-up."""
+    from sac_jax.run import compile_ahead
 
-    def slow_compile(self, inputs):
-        compile_chunk(self, inputs)
-        time.sleep(8.0)
+    def slower(function):
+        def slow(*args):
+            function(*args)
+            time.sleep(8.0)
+
+        return slow
 
     measured = []
 
@@ -440,9 +448,11 @@ def test_the_time_limit_judges_the_next_chunk_by_the_last_ones_time_less_its_com
             measured.append((self.last_chunk_s, self.chunk_compile_s))
         return False
 
-    monkeypatch.setattr(driver.ChunkDriver, "_compile_chunk", slow_compile)
+    monkeypatch.setattr(driver.ChunkDriver, "_compile_chunk", slower(driver.ChunkDriver._compile_chunk))
+    monkeypatch.setattr(compile_ahead.CompileAhead, "wait", slower(compile_ahead.CompileAhead.wait))
     monkeypatch.setattr(driver.ChunkDriver, "next_chunk_overruns", record)
-    run.start(runs.config(tmp_path / "run", total_steps=2500), console=QUIET, checkpoints=False)
+    config = runs.config(tmp_path / "run", total_steps=2500, fused_eval=fused_eval)
+    run.start(config, console=QUIET, checkpoints=False)
     (first, first_compile), (second, second_compile) = measured[:2]
     assert first_compile >= 8.0 and second_compile < 1.0
     assert first < second + 4.0, (first, second)

@@ -26,18 +26,17 @@ import time
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 
 import envs
 from benchmarks.common import RESULTS, commit, device_name
 from benchmarks.perf.env_throughput import with_options
-from envs.mjx_env import MjxEnv, gymnasium_asset
+from envs.mjx_env import MjxEnv, load_gymnasium_model
 
 
 def xml_limits(task: str) -> tuple[int, int]:
     """(iterations, ls_iterations) of the task's XML file, before the project's limits."""
-    opt = mujoco.MjModel.from_xml_path(gymnasium_asset(envs.make(task).xml_file)).opt
+    opt = load_gymnasium_model(envs.make(task).xml_file).opt
     return int(opt.iterations), int(opt.ls_iterations)
 
 

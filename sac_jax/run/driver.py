@@ -322,6 +322,9 @@ class ChunkDriver:
         where the evaluation strategy has them."""
         if self.evaluation.compiles_first_chunk_ahead:
             self.chunk_compile = compile_ahead.start(self.trainer.train_chunk, self.carry)
+            # Waiting for it is then the first chunk's compile (where it failed, the chunk's
+            # call compiles, and that time counts as the chunk's: the estimate errs long).
+            self.chunk_compiled = self.chunk_compile is not None
 
     def wait_for_chunk_compile(self) -> None:
         """Until the first chunk's compile ahead (if any) has ended: calling the chunk while it runs
