@@ -162,8 +162,9 @@ class TrainConfig:
     variant_specs: tuple[str, ...] = ()
     """Variants trained in one program, each a spec of overrides of this run's settings: 'base' (none),
     or key=value items joined by commas among hidden (the width of every hidden layer, at most the
-    run's), buffer_size (at most the run's), optimizer, activation (the run's or selu), init and
-    time_feature (on/off); e.g. `base hidden=128 activation=selu,init=flax time_feature=on`. Agent
+    run's), buffer_size (at most the run's), optimizer, activation (the run's or selu), init,
+    time_feature (on/off) and replay_sampling (uniform, ere or per); e.g. `base hidden=128
+    activation=selu,init=flax time_feature=on replay_sampling=per`. Agent
     v * num_seeds + s is variant v seeded with seed + s and computes what that variant trained alone
     computes, up to float rounding (see sac_jax/loop/study.py). Not with buffer_sizes or optimizers."""
     replay_sampling: ReplaySampling = "uniform"

@@ -26,6 +26,8 @@ BASE = TrainConfig(
     episode_length=50,
     buffer_size=1000,
     eval_episodes=2,
+    # ERE's windows then narrow below the 500 rows stored, so its rows differ from uniform ones.
+    ere_min_window=50,
     sac=SACConfig(
         algorithm="value",
         autotune_alpha=False,
@@ -42,6 +44,8 @@ SPECS = (
     "time_feature=on",
     "optimizer=amsgrad",
     "buffer_size=300",
+    "replay_sampling=ere",
+    "replay_sampling=per",
 )
 
 
@@ -52,7 +56,8 @@ def test_specs_read_as_overrides_of_the_run():
     assert (selu.sac.activation, selu.sac.init, selu.variant_specs) == ("selu", "flax", ())
     assert study.variant_config(BASE, "hidden=8").sac.hidden_sizes == (8, 8)
     assert study.variant_config(BASE, "time_feature=on").time_feature
-    for bad in ("hidden", "width=3", "hidden=x", "time_feature=maybe"):
+    assert study.variant_config(BASE, "replay_sampling=PER").replay_sampling == "per"
+    for bad in ("hidden", "width=3", "hidden=x", "time_feature=maybe", "replay_sampling=recent"):
         with pytest.raises(study.SpecError):
             study.parse(bad)
 
@@ -95,12 +100,15 @@ def together():
 def test_the_program_holds_each_variants_data(together):
     config, trainer, carry, _ = together
     assert trainer.obs_size == 4  # the pendulum's 3 and the time column one variant sees
-    np.testing.assert_array_equal(carry.buffer.size, [500, 500, 500, 500, 500, 300])
-    np.testing.assert_array_equal(carry.sac.critic_opt_state[0].amsgrad, [0, 0, 0, 0, 1, 0])
+    np.testing.assert_array_equal(carry.buffer.size, [500, 500, 500, 500, 500, 300, 500, 500])
+    np.testing.assert_array_equal(carry.sac.critic_opt_state[0].amsgrad, [0, 0, 0, 0, 1, 0, 0, 0])
     actor = carry.sac.actor_params["params"]
-    np.testing.assert_array_equal(actor["MLP_0"]["selu"], [0, 0, 1, 0, 0, 0])
+    np.testing.assert_array_equal(actor["MLP_0"]["selu"], [0, 0, 1, 0, 0, 0, 0, 0])
     # Only the time-feature variant sees the time column (index 3).
-    np.testing.assert_array_equal(actor["input_mask"][:, 3], [0, 0, 0, 1, 0, 0])
+    np.testing.assert_array_equal(actor["input_mask"][:, 3], [0, 0, 0, 1, 0, 0, 0, 0])
+    # uniform 0, ERE 1, PER 2; every agent keeps a sum tree, and only PER's samples from it.
+    np.testing.assert_array_equal(carry.sampler, [0, 0, 0, 0, 0, 0, 1, 2])
+    assert carry.priorities.tree.shape[0] == len(SPECS)
     np.testing.assert_array_equal(actor["input_mask"][:, :3], 1)
 
 
@@ -135,3 +143,11 @@ def test_a_narrow_agents_absent_units_and_their_moments_stay_zero(together):
     for tree in (moments.mu, moments.nu):
         first = np.asarray(tree["params"]["MLP_0"]["Dense_1"]["kernel"][narrow])
         assert np.all(first[8:, :] == 0) and np.all(first[:, 8:] == 0) and np.any(first != 0)
+
+
+def test_a_program_whose_agents_sample_alike_carries_no_sampler_code():
+    """Its carry, and so its checkpoints, keep the layout they had before variants of sampling."""
+    config = dataclasses.replace(BASE, variant_specs=("base", "hidden=8"))
+    assert study.samplers(config) is None
+    carry = make_trainer(config, envs.make("pendulum")).init(agent_keys(config))
+    assert carry.sampler is None and carry.priorities is None

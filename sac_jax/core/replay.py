@@ -111,19 +111,27 @@ def take(state: ReplayState, index: jax.Array) -> Transition:
     return jax.tree.map(lambda buf: buf[index], state.data)
 
 
+def uniform_index(state: ReplayState, key: jax.Array, shape: int | tuple[int, ...]) -> jax.Array:
+    """Rows drawn uniformly with replacement from the filled ones: int32 of `shape`."""
+    shape = (shape,) if isinstance(shape, int) else tuple(shape)
+    return jax.random.randint(key, shape, 0, jnp.maximum(state.size, 1))
+
+
+def recent_index(state: ReplayState, key: jax.Array, shape: tuple[int, ...], window: jax.Array) -> jax.Array:
+    """Rows drawn uniformly from the `window` most recently written (window broadcasts to `shape`;
+    it is clipped to [1, size]); the write index wraps, so "recent" follows it around the ring."""
+    window = jnp.clip(window, 1, jnp.maximum(state.size, 1))
+    back = jax.random.randint(key, shape, 0, window)  # 0 = the newest row
+    return (state.insert_pos - 1 - back) % ring_length(state)
+
+
 def sample(state: ReplayState, key: jax.Array, shape: int | tuple[int, ...]) -> Transition:
     """Uniform sample with replacement from the filled rows; leaves are (*shape, ...)."""
-    shape = (shape,) if isinstance(shape, int) else tuple(shape)
-    index = jax.random.randint(key, shape, 0, jnp.maximum(state.size, 1))
-    return take(state, index)
+    return take(state, uniform_index(state, key, shape))
 
 
 def sample_recent(
     state: ReplayState, key: jax.Array, shape: tuple[int, ...], window: jax.Array
 ) -> Transition:
-    """Uniform sample from the `window` most recently written rows (window broadcasts to `shape`;
-    it is clipped to [1, size]); the write index wraps, so "recent" follows it around the ring."""
-    window = jnp.clip(window, 1, jnp.maximum(state.size, 1))
-    back = jax.random.randint(key, shape, 0, window)  # 0 = the newest row
-    index = (state.insert_pos - 1 - back) % ring_length(state)
-    return take(state, index)
+    """Uniform sample from the `window` most recently written rows (`recent_index`)."""
+    return take(state, recent_index(state, key, shape, window))

@@ -18,7 +18,7 @@ from sac_jax.config import TrainConfig
 from sac_jax.core import normalizer, optimizers, priority, replay, sampling
 from sac_jax.core.agent import Agent
 from sac_jax.core.replay import Transition
-from sac_jax.loop import guard
+from sac_jax.loop import guard, study
 from sac_jax.loop.carry import Carry, EvalSlots, strongly_typed
 from sac_jax.loop.episodes import EvalResult, run_episodes
 
@@ -53,7 +53,13 @@ class AgentSteps:
         self.local_envs = self.n // shards
         self.local_buffer = config.buffer_size // shards
         self.local_batch = self.sac.batch_size // shards
-        self.prioritized = config.replay_sampling == "per"
+        samplings = study.program_samplings(config)
+        # Some agent samples by priority: every agent's carry then holds a sum tree.
+        self.prioritized = "per" in samplings
+        # The agents' samplings differ (study.samplers): each draws its rows every way the
+        # program's agents do, and trains on its own way's.
+        self.mixed_sampling = len(samplings) > 1
+        self.drawn_kinds = sorted(samplings - {"per"})
 
     def shard_index(self) -> jax.Array:
         return jax.lax.axis_index(self.axis) if self.axis else jnp.zeros((), jnp.int32)
@@ -69,10 +75,16 @@ class AgentSteps:
         return jax.lax.dynamic_slice_in_dim(x, self.shard_index() * self.local_envs, self.local_envs)
 
     def init_one(
-        self, key: jax.Array, ring_length: jax.Array | None, amsgrad: jax.Array | None, sac_state=None
+        self,
+        key: jax.Array,
+        ring_length: jax.Array | None,
+        amsgrad: jax.Array | None,
+        sac_state=None,
+        sampler: jax.Array | None = None,
     ) -> Carry:
-        """`ring_length`, `amsgrad`: this agent's variant when variants share the program, or None;
-        `sac_state`: its initial state when it is not `agent.init`'s (study.initial_states)."""
+        """`ring_length`, `amsgrad`, `sampler`: this agent's variant when variants share the
+        program, or None; `sac_state`: its initial state when it is not `agent.init`'s
+        (study.initial_states)."""
         key, key_agent, key_env = jax.random.split(key, 3)
         # Device d resets envs [d n/N, (d+1) n/N) of the single-device run, with the same keys.
         env_state = jax.vmap(self.train_env.reset)(self.own_rows(jax.random.split(key_env, self.n)))
@@ -90,6 +102,7 @@ class AgentSteps:
             env_steps=jnp.zeros((), jnp.int32),
             priorities=priority.init(self.config.buffer_size) if self.prioritized else None,
             evals=evals,
+            sampler=None if sampler is None else jnp.asarray(sampler, jnp.int32),
         )
 
     def idle_evaluations(self, key_env: jax.Array, sac_state) -> EvalSlots | None:
@@ -151,28 +164,25 @@ class AgentSteps:
         steps = self.schedule.prefill_steps
         return jax.lax.fori_loop(0, steps, lambda _, c: strongly_typed(self.collect(c), c), carry)
 
-    def drawn_updates(self, carry: Carry, key_sample: jax.Array, key_update: jax.Array) -> tuple[Carry, dict]:
-        """The k updates of a step with uniform or ERE sampling: one draw of indices for all k
-        updates, then a scan over them."""
+    def drawn_index(self, carry: Carry, key_sample: jax.Array, kind: str) -> jax.Array:
+        """(k, batch) the rows of a step's k updates, drawn at once, uniformly or by ERE's windows."""
         config, k, shards = self.config, self.k, self.shards
         shape = (k, self.local_batch)
-        if config.replay_sampling == "ere":
+        if kind == "ere":
             eta = sampling.annealed_eta(config.ere_eta, carry.env_steps, config.total_steps)
             updates = carry.sac.step + jnp.arange(k, dtype=jnp.int32)
             windows = sampling.ere_windows(
                 carry.buffer.size * shards, updates, eta, config.ere_min_window, config.episode_length
             )
             windows = -(-windows // shards)  # each shard's share of the global window
-            batches = replay.sample_recent(carry.buffer, self.own(key_sample), shape, windows[:, None])
-        else:
-            batches = replay.sample(carry.buffer, self.own(key_sample), shape)
+            return replay.recent_index(carry.buffer, self.own(key_sample), shape, windows[:, None])
+        return replay.uniform_index(carry.buffer, self.own(key_sample), shape)
 
-        def update_step(sac_state, xs):
-            batch, update_key = xs
-            return self.agent.update(sac_state, batch, update_key)
-
-        sac_state, metrics = jax.lax.scan(update_step, carry.sac, (batches, jax.random.split(key_update, k)))
-        return carry._replace(sac=sac_state), metrics
+    def drawn_updates(self, carry: Carry, key_sample: jax.Array, key_update: jax.Array) -> tuple[Carry, dict]:
+        """The k updates of a step with uniform or ERE sampling: one draw of rows for all k
+        updates, then a scan over them."""
+        index = self.drawn_index(carry, key_sample, self.config.replay_sampling)
+        return self.drawn_updates_of(carry, index, key_update)
 
     def prioritized_updates(
         self, carry: Carry, key_sample: jax.Array, key_update: jax.Array
@@ -181,28 +191,68 @@ class AgentSteps:
         priorities as the previous update left them, as in the paper, rather than one draw for all
         k; the sampled rows then get the priority (|TD error| + eps)^alpha.
         """
+        return self.sampled_updates(carry, key_sample, key_update, drawn=None)
+
+    def mixed_updates(self, carry: Carry, key_sample: jax.Array, key_update: jax.Array) -> tuple[Carry, dict]:
+        """The k updates of a step in a program whose agents sample differently (study.samplers):
+        each agent draws its rows every way the program's agents do, from the keys its variant
+        alone would use (the one draw for all k of uniform or ERE, one prioritised draw per update),
+        and trains on those of its own sampling, with importance weights of 1 unless it is PER. The
+        sum tree is kept up to date in every agent (unused but for PER's), which costs what a PER
+        agent's tree costs and keeps the program free of per-agent branches."""
+        by_kind = {kind: self.drawn_index(carry, key_sample, kind) for kind in self.drawn_kinds}
+        drawn = by_kind[self.drawn_kinds[0]]
+        for kind in self.drawn_kinds[1:]:
+            drawn = jnp.where(carry.sampler == study.SAMPLERS.index(kind), by_kind[kind], drawn)
+        if not self.prioritized:
+            return self.drawn_updates_of(carry, drawn, key_update)
+        return self.sampled_updates(carry, key_sample, key_update, drawn=drawn)
+
+    def drawn_updates_of(self, carry: Carry, index: jax.Array, key_update: jax.Array) -> tuple[Carry, dict]:
+        """The k updates on the rows `index` (k, batch)."""
+
+        def update_step(sac_state, xs):
+            batch, update_key = xs
+            return self.agent.update(sac_state, batch, update_key)
+
+        xs = (replay.take(carry.buffer, index), jax.random.split(key_update, self.k))
+        sac_state, metrics = jax.lax.scan(update_step, carry.sac, xs)
+        return carry._replace(sac=sac_state), metrics
+
+    def sampled_updates(
+        self, carry: Carry, key_sample: jax.Array, key_update: jax.Array, drawn: jax.Array | None
+    ) -> tuple[Carry, dict]:
+        """The k prioritised updates; with `drawn` (k, batch), an agent that is not PER trains on
+        those rows instead, with weights of 1 (mixed_updates)."""
         config = self.config
         # beta rises to 1 on the same linear schedule as ERE's eta.
         beta = sampling.annealed_eta(config.per_beta, carry.env_steps, config.total_steps)
+        is_per = None if drawn is None else carry.sampler == study.SAMPLERS.index("per")
 
         def update_step(c, xs):
             sac_state, tree = c
-            sample_key, update_key = xs
+            sample_key, update_key, drawn_rows = xs
             index, probability = priority.sample(tree, sample_key, self.sac.batch_size)
             weights = priority.weights(probability, carry.buffer.size, beta)
+            if drawn_rows is not None:
+                index = jnp.where(is_per, index, drawn_rows)
+                weights = jnp.where(is_per, weights, jnp.ones_like(weights))
             batch = replay.take(carry.buffer, index)
             sac_state, metrics, td_abs = self.agent.prioritized_update(sac_state, batch, weights, update_key)
             tree = priority.set(tree, index, (td_abs + config.per_eps) ** config.per_alpha)
             return (sac_state, tree), metrics
 
-        xs = (jax.random.split(key_sample, self.k), jax.random.split(key_update, self.k))
+        xs = (jax.random.split(key_sample, self.k), jax.random.split(key_update, self.k), drawn)
         (sac_state, tree), metrics = jax.lax.scan(update_step, (carry.sac, carry.priorities), xs)
         return carry._replace(sac=sac_state, priorities=tree), metrics
 
     def update_step(self, carry: Carry) -> tuple[Carry, tuple[dict, jax.Array | None]]:
         """The updates that follow a batched env step; per-step mean metrics and the guard's flags."""
         key, key_sample, key_update = jax.random.split(carry.key, 3)
-        updates = self.prioritized_updates if self.prioritized else self.drawn_updates
+        if self.mixed_sampling:
+            updates = self.mixed_updates
+        else:
+            updates = self.prioritized_updates if self.prioritized else self.drawn_updates
         carry, metrics = updates(carry, key_sample, key_update)
         bad = guard.nonfinite_flags(metrics) if self.check_finite else None
         return carry._replace(key=key), (jax.tree.map(jnp.mean, metrics), bad)

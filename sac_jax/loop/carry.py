@@ -26,6 +26,9 @@ class Carry(NamedTuple):
     priorities: priority.SumTree | None = None
     # The evaluations under way when config.fused_eval is set; None otherwise (as for priorities).
     evals: EvalSlots | None = None
+    # () int32, this agent's replay sampling (an index of study.SAMPLERS) where the program's
+    # variants sample differently; None otherwise.
+    sampler: jax.Array | None = None
 
 
 class EvalSlots(NamedTuple):

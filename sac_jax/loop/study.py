@@ -20,6 +20,10 @@ computes:
   start at zero and get zero gradients, so the column never reaches it.
 - replay capacity: each agent's ring wraps at its own length (replay.py); optimiser: Adam or
   AMSGrad by a flag in each agent's optimiser state (optimizers.py).
+- replay sampling (uniform, ERE or PER): where the variants differ in it, every agent keeps a sum
+  tree and draws each update's rows both ways, its own way and prioritised, from the keys its
+  variant alone would use; a code in its carry (`samplers`) picks which rows it trains on, and
+  agents that are not PER train with importance weights of exactly 1.
 """
 
 from __future__ import annotations
@@ -35,6 +39,8 @@ from sac_jax.core.agent import make_agent
 from sac_jax.core.networks import INPUT_MASK, SELU_FLAG
 
 BASE = "base"
+# The code of each replay sampling in a program whose variants differ in it (Carry.sampler).
+SAMPLERS = ("uniform", "ere", "per")
 # spec key -> how its value is read
 _READERS = {
     "hidden": int,
@@ -43,7 +49,10 @@ _READERS = {
     "activation": str,
     "init": str,
     "time_feature": lambda v: {"on": True, "true": True, "off": False, "false": False}[v.lower()],
+    "replay_sampling": lambda v: {s: s for s in SAMPLERS}[v.lower()],
 }
+# The values of the keys that take one of a few words, named in the error for any other.
+_CHOICES = {"time_feature": ("on", "off"), "replay_sampling": SAMPLERS}
 KEYS = tuple(_READERS)
 
 
@@ -64,7 +73,11 @@ def parse(spec: str) -> dict:
         try:
             out[key] = _READERS[key](value.strip())
         except (ValueError, KeyError):
-            raise SpecError(f"{item!r}: {value.strip()!r} is not a valid {key}") from None
+            if key in _CHOICES:
+                hint = f"; use one of {', '.join(_CHOICES[key])}"
+            else:
+                hint = "; use a whole number" if _READERS[key] is int else ""
+            raise SpecError(f"{item!r}: {value.strip()!r} is not a valid {key}{hint}") from None
     return out
 
 
@@ -77,7 +90,7 @@ def variant_config(config: TrainConfig, spec: str) -> TrainConfig:
     sac = dataclasses.replace(
         sac, **{k: fields[k] for k in ("optimizer", "activation", "init") if k in fields}
     )
-    train = {k: fields[k] for k in ("buffer_size", "time_feature") if k in fields}
+    train = {k: fields[k] for k in ("buffer_size", "time_feature", "replay_sampling") if k in fields}
     return dataclasses.replace(config, sac=sac, variant_specs=(), **train)
 
 
@@ -102,6 +115,24 @@ def ring_lengths(config: TrainConfig) -> np.ndarray:
     """(num_agents,) each agent's replay capacity."""
     return np.asarray(
         [c.buffer_size for c in variant_configs(config) for _ in range(config.num_seeds)], np.int32
+    )
+
+
+def program_samplings(config: TrainConfig) -> set[str]:
+    """The replay samplings the program's agents use: the run's, or its variants'."""
+    if not config.variant_specs:
+        return {config.replay_sampling}
+    return {c.replay_sampling for c in variant_configs(config)}
+
+
+def samplers(config: TrainConfig) -> np.ndarray | None:
+    """(num_agents,) int32 each agent's replay sampling (an index of SAMPLERS) where the variants
+    differ in it; None where every agent samples alike (the carry then holds no code)."""
+    if len(program_samplings(config)) == 1:
+        return None
+    return np.asarray(
+        [SAMPLERS.index(c.replay_sampling) for c in variant_configs(config) for _ in range(config.num_seeds)],
+        np.int32,
     )
 
 

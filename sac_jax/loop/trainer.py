@@ -90,10 +90,12 @@ def make_trainer(
     slots = eval_slots(config, schedule)
     parts = (config, episode_env, agent, schedule, shards, axis, check_finite)
     steps = FusedEvalSteps(*parts, slots=slots) if config.fused_eval else AgentSteps(*parts)
-    # Each agent's ring length, or its optimizer, when variants of several share the program.
-    ring_lengths = amsgrad = None
+    # Each agent's ring length, optimizer or replay sampling, when variants of several share the
+    # program.
+    ring_lengths = amsgrad = samplers = None
     if config.variant_specs:
         ring_lengths, amsgrad = study.ring_lengths(config), study.amsgrad_flags(config)
+        samplers = study.samplers(config)
     elif config.variants:
         field, values = config.agent_variants()
         if field == "buffer_size":
@@ -106,7 +108,7 @@ def make_trainer(
         if config.variant_specs:  # each agent starts where its variant alone would
             agent_init_keys = jax.vmap(agent_init_key)(keys)
             sac_states = study.initial_states(config, agent, obs_size, action_size, agent_init_keys)
-        carry = jax.vmap(steps.init_one)(keys, ring_lengths, amsgrad, sac_states)
+        carry = jax.vmap(steps.init_one)(keys, ring_lengths, amsgrad, sac_states, samplers)
         return strongly_typed(carry, carry)  # an env's reset may leave weak types too
 
     prefill = jax.vmap(steps.prefill_one, axis_name=AGENTS)
