@@ -65,6 +65,34 @@ def test_collect_draws_five_figures_and_a_row_per_variant(tmp_path):
     assert "SELU (LeCun-normal init)" in table and "0.3 min of training" in table
 
 
+def test_the_sampling_study_is_uniform_ere_and_per_on_the_same_baseline(tmp_path):
+    config = report_study.study_config("halfcheetah", 3, False, [], str(tmp_path / "p"), kind="sampling")
+    report = report_study.study_config("halfcheetah", 3, False, [], str(tmp_path / "p"))
+    validate(config)
+    assert config.num_agents == 9
+    assert [study.variant_config(config, s).replay_sampling for s in config.variant_specs] == [
+        "uniform",
+        "ere",
+        "per",
+    ]
+    # The same baseline and schedule as the report's study: only the variants differ.
+    assert study.variant_config(config, "base") == study.variant_config(report, "base")
+    assert list(study.samplers(config)) == [0] * 3 + [1] * 3 + [2] * 3
+
+
+def test_the_sampling_study_draws_one_figure_and_says_what_it_is(tmp_path):
+    study_dir = tmp_path / "pendulum"
+    _finished_program(study_dir, "program", 0, 3, kind="sampling")
+    table = report_study.collect(str(study_dir), "pendulum")
+    assert sorted(os.listdir(study_dir / "variants")) == ["ere.csv", "per.csv", "uniform--baseline.csv"]
+    assert (study_dir / "pendulum-sampling.png").stat().st_size > 0
+    assert not (study_dir / "pendulum-hidden_size.png").exists()
+    assert "All 9 agents in one program" in table and "| PER |" in table
+    assert (
+        (study_dir / "summary.md").read_text().startswith("pendulum, replay sampling: uniform, ERE and PER")
+    )
+
+
 def test_a_part_starts_its_agents_as_the_whole_program_does(tmp_path):
     """Seed 2 trained as a part of its own starts every variant's agent from the state the whole
     program gives that agent: its parameters, optimiser state, replay, envs and keys."""
@@ -83,11 +111,11 @@ def test_a_part_starts_its_agents_as_the_whole_program_does(tmp_path):
         np.testing.assert_array_equal(np.asarray(a)[rows], np.asarray(b))
 
 
-def _finished_program(study_dir, name, first_seed, seeds, device="cpu"):
+def _finished_program(study_dir, name, first_seed, seeds, device="cpu", kind="report"):
     """A finished program's directory: its config and rows (variant v, seed s, evaluation e
     return 100 v + 10 e + s, its clock 10 s an evaluation)."""
     program = study_dir / name
-    config = report_study.study_config("pendulum", seeds, True, [], str(program), first_seed)
+    config = report_study.study_config("pendulum", seeds, True, [], str(program), first_seed, kind)
     program.mkdir(parents=True)
     (program / "config.json").write_text(json.dumps(to_dict(config)))
     record = dict(device=device, commit="abc", command="x", seeds=seeds)

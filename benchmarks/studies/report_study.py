@@ -5,6 +5,12 @@ compiled program per task: 8 variants x 3 seeds = 24 agents, trained together.
     python benchmarks/studies/report_study.py --env halfcheetah --resume     # continue a stopped program
     python benchmarks/studies/report_study.py --env halfcheetah --collect    # only redraw figures and table
     python benchmarks/studies/report_study.py --env pendulum --quick         # tiny sizes: a CPU check
+    python benchmarks/studies/report_study.py --env halfcheetah --study sampling   # the second program
+
+`--study sampling` is the study the report points to for its buffer: uniform sampling (the
+baseline), emphasising recent experience (ERE) and prioritised replay (PER), 3 variants x 3 seeds =
+9 agents in one program on the same baseline and schedule, under benchmarks/results/sampling_study/.
+Every flag below works for it as for the report's study (name it again with --resume and --collect).
 
 The variants share the report's baseline (256 units, a ring of 1e6, Adam, ReLU, no time feature)
 and each changes one thing: 128 and 64 units, rings of 1e5 and 1e4, AMSGrad, SELU with LeCun-normal
@@ -52,6 +58,8 @@ import os
 import shutil
 import sys
 import time
+from collections.abc import Callable
+from typing import NamedTuple
 
 from rich.console import Console
 
@@ -94,6 +102,20 @@ STUDIES = {
     "activation": [0, 6],
     "time_feature": [0, 7],
 }
+
+
+def sampling_variants(buffer_size: int) -> list[tuple[str, str]]:
+    """(label, spec) of the sampling study's variants, the baseline (uniform) first."""
+    return [("uniform (baseline)", BASELINE), ("ERE", "replay_sampling=ere"), ("PER", "replay_sampling=per")]
+
+
+class Study(NamedTuple):
+    title: str  # what summary.md says the programs are
+    variants: Callable[[int], list[tuple[str, str]]]  # of the baseline's replay capacity
+    figures: dict[str, list[int]]  # figure -> the variants it draws (indices), the baseline first
+    out: str  # the default directory of its task directories
+
+
 # Sizes of --quick: the whole path (compile, train, stop, resume, split, figures) in minutes on a CPU.
 QUICK = dict(
     total_steps=3_000,
@@ -109,6 +131,15 @@ QUICK = dict(
 
 SEEDS = 3  # the report's
 DEFAULT_OUT = os.path.join(RESULTS, "report_study")
+KINDS = {
+    "report": Study("the report's five studies", variants, STUDIES, DEFAULT_OUT),
+    "sampling": Study(
+        "replay sampling: uniform, ERE and PER",
+        sampling_variants,
+        {"sampling": [0, 1, 2]},
+        os.path.join(RESULTS, "sampling_study"),
+    ),
+}
 SCRIPT = "benchmarks/studies/report_study.py"
 CALLS = "calls.json"  # in a program's directory: one record per call that trained it
 
@@ -124,7 +155,13 @@ def program_name(first_seed: int, seeds: int) -> str:
 
 
 def study_config(
-    env: str, seeds: int, quick: bool, overrides: list[str], program_dir: str, first_seed: int = 0
+    env: str,
+    seeds: int,
+    quick: bool,
+    overrides: list[str],
+    program_dir: str,
+    first_seed: int = 0,
+    kind: str = "report",
 ) -> TrainConfig:
     config = presets.named("report-parallel", env)
     if quick:
@@ -133,7 +170,7 @@ def study_config(
         import tyro
 
         config = tyro.cli(TrainConfig, default=config, args=overrides, config=(tyro.conf.OmitArgPrefixes,))
-    specs = tuple(spec for _, spec in variants(config.buffer_size))
+    specs = tuple(spec for _, spec in KINDS[kind].variants(config.buffer_size))
     return dataclasses.replace(
         config,
         seed=first_seed,  # agent s of each variant is seeded first_seed + s, as in the whole program
@@ -194,6 +231,14 @@ def same_study(configs: dict[str, TrainConfig]) -> None:
                 f"{path} was trained with other settings than {first}; "
                 "a study's programs differ in their seeds alone"
             )
+
+
+def kind_of(config: TrainConfig, path: str) -> str:
+    """Which study (a key of KINDS) the program of `config` trains, by its variants."""
+    for name, kind in KINDS.items():
+        if config.variant_specs == tuple(spec for _, spec in kind.variants(config.buffer_size)):
+            return name
+    raise StudyError(f"{path} trains variants of no study here ({' '.join(config.variant_specs)})")
 
 
 def read_rows(program_dirs: list[str]) -> list[dict]:
@@ -280,11 +325,12 @@ def collect(study_dir: str, env: str, stopped: bool = False) -> str:
     same_study(configs)
     seed_owners(configs)
     config = next(iter(configs.values()))
-    specs_labels = {spec: label for label, spec in variants(config.buffer_size)}
+    kind = KINDS[kind_of(config, program_dirs[0])]
+    specs_labels = {spec: label for label, spec in kind.variants(config.buffer_size)}
     paths = split_by_variant(read_rows(program_dirs), os.path.join(study_dir, "variants"), specs_labels)
     labels = list(specs_labels.values())
     specs = list(specs_labels)
-    for study, members in STUDIES.items():
+    for study, members in kind.figures.items():
         figure = os.path.join(study_dir, f"{env}-{study}")
         curves = [(labels[i], paths[specs[i]]) for i in members]
         plot_curves(curves, [figure + ".png", figure + ".svg"], title=f"{env}: {study.replace('_', ' ')}")
@@ -313,7 +359,7 @@ def collect(study_dir: str, env: str, stopped: bool = False) -> str:
                     part[key] = ", ".join(sorted({c[key] for c in calls}))
         parts.append(part)
     wall_s = round(sum(p["wall_s"] for p in parts), 1)
-    summary = dict(env=env, wall_s=wall_s, rows=rows, studies=STUDIES, programs=parts)
+    summary = dict(env=env, wall_s=wall_s, rows=rows, studies=kind.figures, programs=parts)
     if len(parts) == 1:  # one program's record at the top, as the whole study has always been written
         summary.update({k: v for k, v in parts[0].items() if k in ("device", "commit", "command")})
     with open(os.path.join(study_dir, "summary.json"), "w") as f:
@@ -321,7 +367,7 @@ def collect(study_dir: str, env: str, stopped: bool = False) -> str:
     table = markdown_table(rows, parts)
     commands = "; ".join(f"{p.get('command', '?')}, commit {p.get('commit', '?')}" for p in parts)
     with open(os.path.join(study_dir, "summary.md"), "w") as f:
-        f.write(f"{env}, the report's five studies ({commands})\n\n{table}\n")
+        f.write(f"{env}, {kind.title} ({commands})\n\n{table}\n")
     return table
 
 
@@ -362,7 +408,9 @@ def record_call(program_dir: str, result) -> None:
 def resume_command(args: argparse.Namespace) -> str:
     """The command that continues this program, with the flags that name it."""
     words = [f"python {SCRIPT}", f"--env {args.env}"]
-    if args.out != DEFAULT_OUT:
+    if args.study != "report":
+        words.append(f"--study {args.study}")
+    if args.out != KINDS[args.study].out:
         words.append(f"--out {args.out}")
     if (args.first_seed, args.seeds) != (0, SEEDS):
         words.append(f"--first-seed {args.first_seed} --seeds {args.seeds}")
@@ -376,6 +424,12 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--env", default="halfcheetah")
+    parser.add_argument(
+        "--study",
+        choices=list(KINDS),
+        default="report",
+        help="report: the report's five studies (8 variants); sampling: uniform, ERE and PER (3)",
+    )
     parser.add_argument("--seeds", type=int, default=SEEDS, help="seeds this program trains")
     parser.add_argument(
         "--first-seed",
@@ -391,7 +445,11 @@ def main() -> None:
         action="store_true",
         help="with --collect: count programs that stopped before their end, at their last evaluation",
     )
-    parser.add_argument("--out", default=DEFAULT_OUT)
+    parser.add_argument(
+        "--out",
+        default=None,
+        help="where the task directories go (default: the study's in benchmarks/results)",
+    )
     parser.add_argument(
         "--stop-after",
         type=float,
@@ -407,6 +465,7 @@ def main() -> None:
     )
     args, overrides = parser.parse_known_args()
     overrides = [a for a in overrides if a != "--"]
+    args.out = args.out or KINDS[args.study].out
     stop_by = cli.stop_by(args.stop_after, STARTED)
     if args.seeds < 1 or args.first_seed < 0:
         fail(
@@ -426,7 +485,9 @@ def main() -> None:
         fail("--no-checkpoints goes with a new program; drop it to --resume one from its checkpoint")
     program_dir = os.path.join(study_dir, program_name(args.first_seed, args.seeds))
     try:
-        config = study_config(args.env, args.seeds, args.quick, overrides, program_dir, args.first_seed)
+        config = study_config(
+            args.env, args.seeds, args.quick, overrides, program_dir, args.first_seed, args.study
+        )
         if not args.resume:
             validate(config)
             others = {path: load_config(path) for path in programs(study_dir, finished=False)}
