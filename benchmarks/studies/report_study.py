@@ -448,7 +448,8 @@ def main() -> None:
     parser.add_argument(
         "--out",
         default=None,
-        help="where the task directories go (default: the study's in benchmarks/results)",
+        help="where the task directories go (default: benchmarks/results/report_study, "
+        "or sampling_study for --study sampling)",
     )
     parser.add_argument(
         "--stop-after",
