@@ -151,3 +151,18 @@ def test_a_program_whose_agents_sample_alike_carries_no_sampler_code():
     assert study.samplers(config) is None
     carry = make_trainer(config, envs.make("pendulum")).init(agent_keys(config))
     assert carry.sampler is None and carry.priorities is None
+
+
+def test_an_ere_agent_beside_a_uniform_one_learns_what_it_learns_alone():
+    """Without PER in the program no agent keeps a sum tree; each picks its own draw of rows."""
+    config = dataclasses.replace(BASE, variant_specs=("base", "replay_sampling=ere"))
+    trainer = make_trainer(config, envs.make("pendulum"))
+    carry, _ = trainer.train_chunk(trainer.prefill(trainer.init(agent_keys(config))))
+    assert carry.priorities is None
+    np.testing.assert_array_equal(carry.sampler, [0, 1])
+    alone = study.variant_config(config, "replay_sampling=ere")
+    t = make_trainer(alone, envs.make("pendulum"))
+    c, _ = t.train_chunk(t.prefill(t.init(seed_keys(alone.seed, 1))))
+    got = _without_constants(jax.tree.map(lambda x: x[1:], carry.sac.critic_params))
+    for x, y in zip(jax.tree.leaves(c.sac.critic_params), jax.tree.leaves(got), strict=True):
+        np.testing.assert_allclose(y, x, rtol=2e-4, atol=2e-6)

@@ -182,34 +182,10 @@ class AgentSteps:
         """The k updates of a step with uniform or ERE sampling: one draw of rows for all k
         updates, then a scan over them."""
         index = self.drawn_index(carry, key_sample, self.config.replay_sampling)
-        return self.drawn_updates_of(carry, index, key_update)
+        return self.updates_on(carry, index, key_update)
 
-    def prioritized_updates(
-        self, carry: Carry, key_sample: jax.Array, key_update: jax.Array
-    ) -> tuple[Carry, dict]:
-        """The k updates of a step with prioritised replay. Each draws its own batch from the
-        priorities as the previous update left them, as in the paper, rather than one draw for all
-        k; the sampled rows then get the priority (|TD error| + eps)^alpha.
-        """
-        return self.sampled_updates(carry, key_sample, key_update, drawn=None)
-
-    def mixed_updates(self, carry: Carry, key_sample: jax.Array, key_update: jax.Array) -> tuple[Carry, dict]:
-        """The k updates of a step in a program whose agents sample differently (study.samplers):
-        each agent draws its rows every way the program's agents do, from the keys its variant
-        alone would use (the one draw for all k of uniform or ERE, one prioritised draw per update),
-        and trains on those of its own sampling, with importance weights of 1 unless it is PER. The
-        sum tree is kept up to date in every agent (unused but for PER's), which costs what a PER
-        agent's tree costs and keeps the program free of per-agent branches."""
-        by_kind = {kind: self.drawn_index(carry, key_sample, kind) for kind in self.drawn_kinds}
-        drawn = by_kind[self.drawn_kinds[0]]
-        for kind in self.drawn_kinds[1:]:
-            drawn = jnp.where(carry.sampler == study.SAMPLERS.index(kind), by_kind[kind], drawn)
-        if not self.prioritized:
-            return self.drawn_updates_of(carry, drawn, key_update)
-        return self.sampled_updates(carry, key_sample, key_update, drawn=drawn)
-
-    def drawn_updates_of(self, carry: Carry, index: jax.Array, key_update: jax.Array) -> tuple[Carry, dict]:
-        """The k updates on the rows `index` (k, batch)."""
+    def updates_on(self, carry: Carry, index: jax.Array, key_update: jax.Array) -> tuple[Carry, dict]:
+        """The k updates of a step on the rows `index` (k, batch)."""
 
         def update_step(sac_state, xs):
             batch, update_key = xs
@@ -219,11 +195,15 @@ class AgentSteps:
         sac_state, metrics = jax.lax.scan(update_step, carry.sac, xs)
         return carry._replace(sac=sac_state), metrics
 
-    def sampled_updates(
-        self, carry: Carry, key_sample: jax.Array, key_update: jax.Array, drawn: jax.Array | None
+    def prioritized_updates(
+        self, carry: Carry, key_sample: jax.Array, key_update: jax.Array, drawn: jax.Array | None = None
     ) -> tuple[Carry, dict]:
-        """The k prioritised updates; with `drawn` (k, batch), an agent that is not PER trains on
-        those rows instead, with weights of 1 (mixed_updates)."""
+        """The k updates of a step with prioritised replay. Each draws its own batch from the
+        priorities as the previous update left them, as in the paper, rather than one draw for all
+        k; the sampled rows then get the priority (|TD error| + eps)^alpha. With `drawn` (k, batch,
+        from `mixed_updates`), an agent that is not PER trains on those rows instead, with
+        importance weights of 1.
+        """
         config = self.config
         # beta rises to 1 on the same linear schedule as ERE's eta.
         beta = sampling.annealed_eta(config.per_beta, carry.env_steps, config.total_steps)
@@ -246,13 +226,30 @@ class AgentSteps:
         (sac_state, tree), metrics = jax.lax.scan(update_step, (carry.sac, carry.priorities), xs)
         return carry._replace(sac=sac_state, priorities=tree), metrics
 
+    def mixed_updates(self, carry: Carry, key_sample: jax.Array, key_update: jax.Array) -> tuple[Carry, dict]:
+        """The k updates of a step in a program whose agents sample differently (study.samplers).
+        Each agent draws its rows every way the program's agents do, from the keys its variant
+        alone would use (one draw for all k updates for uniform or ERE, one prioritised draw per
+        update), and trains on those of its own sampling. Where some agent is PER, every agent
+        keeps its sum tree up to date (only PER's is read): that costs what a PER agent's tree
+        costs, and keeps the program free of per-agent branches."""
+        by_kind = {kind: self.drawn_index(carry, key_sample, kind) for kind in self.drawn_kinds}
+        drawn = by_kind[self.drawn_kinds[0]]
+        for kind in self.drawn_kinds[1:]:
+            drawn = jnp.where(carry.sampler == study.SAMPLERS.index(kind), by_kind[kind], drawn)
+        if self.prioritized:
+            return self.prioritized_updates(carry, key_sample, key_update, drawn)
+        return self.updates_on(carry, drawn, key_update)
+
     def update_step(self, carry: Carry) -> tuple[Carry, tuple[dict, jax.Array | None]]:
         """The updates that follow a batched env step; per-step mean metrics and the guard's flags."""
         key, key_sample, key_update = jax.random.split(carry.key, 3)
         if self.mixed_sampling:
             updates = self.mixed_updates
+        elif self.prioritized:
+            updates = self.prioritized_updates
         else:
-            updates = self.prioritized_updates if self.prioritized else self.drawn_updates
+            updates = self.drawn_updates
         carry, metrics = updates(carry, key_sample, key_update)
         bad = guard.nonfinite_flags(metrics) if self.check_finite else None
         return carry._replace(key=key), (jax.tree.map(jnp.mean, metrics), bad)
