@@ -1,4 +1,4 @@
-"""What the benchmark scripts share: the card and commit a figure belongs to, the JSON row file
+"""What the benchmark scripts share: the card, host CPU and commit a figure belongs to, the JSON row file
 they write, a median timer and the scanned pure updates that the update's benchmarks time. (Child
 processes that report rows are benchmarks/child_rows.py.)"""
 
@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import subprocess
 import sys
 import time
@@ -23,6 +24,18 @@ RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 def device_name() -> str:
     device = jax.devices()[0]
     return getattr(device, "device_kind", device.platform)
+
+
+def host_cpu() -> str:
+    """The host's CPU model: set-up and compile are CPU-bound, so their times depend on it."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
 
 
 def command_line(script: str) -> str:

@@ -184,6 +184,7 @@ def test_a_stopped_program_is_drawn_only_when_asked_and_says_where_it_stopped(tm
     report_study.record_call(str(program), SimpleNamespace(stopped_by="SIGINT", env_steps=[]))
     calls = json.loads((program / "calls.json").read_text())
     assert [(c["env_steps"], c["stopped_by"]) for c in calls] == [(0, "time limit"), (0, "SIGINT")]
+    assert calls[0]["host_cpu"]  # set-up and compile times depend on it
     table = report_study.collect(str(study_dir), "pendulum", stopped=True)
     summary = json.loads((study_dir / "summary.json").read_text())
     assert [r["final_mean"] for r in summary["rows"]] == [100 * v + 20.5 for v in range(8)]

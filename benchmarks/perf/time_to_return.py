@@ -31,7 +31,7 @@ import time
 import jax
 from rich.console import Console
 
-from benchmarks.common import RESULTS, command_line, commit, device_name
+from benchmarks.common import RESULTS, command_line, commit, device_name, host_cpu
 from sac_jax import presets, run
 
 
@@ -116,6 +116,7 @@ def main() -> None:
         env=args.env,
         preset=args.preset,
         device=device,
+        host_cpu=host_cpu(),
         commit=commit(),
         command=command_line("benchmarks/perf/time_to_return.py"),
         jax=jax.__version__,

@@ -63,7 +63,7 @@ from typing import NamedTuple
 
 from rich.console import Console
 
-from benchmarks.common import RESULTS, command_line, commit, device_name
+from benchmarks.common import RESULTS, command_line, commit, device_name, host_cpu
 from benchmarks.studies.ablations import curve_summary
 from sac_jax import cli, presets, run
 from sac_jax.cli import fail
@@ -394,6 +394,7 @@ def record_call(program_dir: str, result) -> None:
     calls.append(
         dict(
             device=device_name(),
+            host_cpu=host_cpu(),
             commit=commit(),
             command=command_line(SCRIPT),
             env_steps=trained_env_steps(program_dir) or max(result.env_steps, default=0),
@@ -533,7 +534,14 @@ def main() -> None:
         sys.exit(3)
     shutil.rmtree(os.path.join(program_dir, CHECKPOINTS), ignore_errors=True)  # large; not a result
     command = command_line(SCRIPT).replace(" --resume", "")
-    record = dict(device=device_name(), commit=commit(), command=command, seeds=args.seeds, quick=args.quick)
+    record = dict(
+        device=device_name(),
+        host_cpu=host_cpu(),
+        commit=commit(),
+        command=command,
+        seeds=args.seeds,
+        quick=args.quick,
+    )
     with open(os.path.join(program_dir, "study.json"), "w") as f:
         json.dump(record, f, indent=2)
     try:
