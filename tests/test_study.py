@@ -166,3 +166,16 @@ def test_an_ere_agent_beside_a_uniform_one_learns_what_it_learns_alone():
     got = _without_constants(jax.tree.map(lambda x: x[1:], carry.sac.critic_params))
     for x, y in zip(jax.tree.leaves(c.sac.critic_params), jax.tree.leaves(got), strict=True):
         np.testing.assert_allclose(y, x, rtol=2e-4, atol=2e-6)
+
+
+def test_a_program_whose_every_variant_is_ere_samples_as_ere_alone_does():
+    """The variants' sampling, not the run's (uniform here), is the program's."""
+    config = dataclasses.replace(BASE, variant_specs=("replay_sampling=ere",))
+    trainer = make_trainer(config, envs.make("pendulum"))
+    carry, _ = trainer.train_chunk(trainer.prefill(trainer.init(agent_keys(config))))
+    alone = study.variant_config(config, "replay_sampling=ere")
+    t = make_trainer(alone, envs.make("pendulum"))
+    c, _ = t.train_chunk(t.prefill(t.init(seed_keys(alone.seed, 1))))
+    got = _without_constants(carry.sac.critic_params)
+    for x, y in zip(jax.tree.leaves(c.sac.critic_params), jax.tree.leaves(got), strict=True):
+        np.testing.assert_allclose(y, x, rtol=2e-4, atol=2e-6)

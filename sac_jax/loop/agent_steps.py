@@ -181,7 +181,8 @@ class AgentSteps:
     def drawn_updates(self, carry: Carry, key_sample: jax.Array, key_update: jax.Array) -> tuple[Carry, dict]:
         """The k updates of a step with uniform or ERE sampling: one draw of rows for all k
         updates, then a scan over them."""
-        index = self.drawn_index(carry, key_sample, self.config.replay_sampling)
+        # The program's one sampling: the run's, or that of all its variants.
+        index = self.drawn_index(carry, key_sample, self.drawn_kinds[0])
         return self.updates_on(carry, index, key_update)
 
     def updates_on(self, carry: Carry, index: jax.Array, key_update: jax.Array) -> tuple[Carry, dict]:

@@ -20,10 +20,10 @@ computes:
   start at zero and get zero gradients, so the column never reaches it.
 - replay capacity: each agent's ring wraps at its own length (replay.py); optimiser: Adam or
   AMSGrad by a flag in each agent's optimiser state (optimizers.py).
-- replay sampling (uniform, ERE or PER): where the variants differ in it, every agent keeps a sum
-  tree and draws each update's rows both ways, its own way and prioritised, from the keys its
-  variant alone would use; a code in its carry (`samplers`) picks which rows it trains on, and
-  agents that are not PER train with importance weights of exactly 1.
+- replay sampling (uniform, ERE or PER): where the variants differ in it, every agent draws each
+  update's rows every way the program's agents do, from the keys its variant alone would use (and
+  keeps a sum tree where one of them is PER); a code in its carry (`samplers`) picks which rows it
+  trains on, and agents that are not PER train with importance weights of exactly 1.
 """
 
 from __future__ import annotations
