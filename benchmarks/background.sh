@@ -64,8 +64,12 @@ case $action in
     # Progress bars redraw one line many times; the log's other lines say what happened.
     grep -v "━" "$log" | tail -n 25
     if [ $# -gt 0 ] && [ -n "${OUT:-}" ]; then
-      tar czf "$OUT/$name.tgz" --exclude=checkpoints --exclude=tensorboard "$@" "$log" 2>/dev/null
-      echo "packed into $OUT/$name.tgz: $*"
+      # A PATH the process has not written yet is left out, and said so; the rest is packed.
+      if tar czf "$OUT/$name.tgz" --exclude=checkpoints --exclude=tensorboard "$@" "$log" 2>/dev/null; then
+        echo "packed into $OUT/$name.tgz: $*"
+      else
+        echo "packed into $OUT/$name.tgz what exists of: $*"
+      fi
     fi
     if [ -f "$rc_file" ]; then
       rc=$(cat "$rc_file")
