@@ -98,10 +98,11 @@ def test_brax_mjx_environment_steps_with_the_wrappers():
 
 
 def test_brax_observation_size_is_traced_not_run():
-    """Brax's own observation_size runs reset op by op (a thousand compiles for its Ant)."""
+    """Brax's own observation_size runs reset op by op (a thousand compiles for its Ant; 20 s on
+    a CPU even for its InvertedPendulum, so the expected size is written out: 2 qpos + 2 qvel)."""
     env = envs.make("brax-inverted_pendulum")
     base = env.unwrapped
-    eager = base.observation_size
+    expected = 4
     seen = []
 
     def reset(rng):
@@ -109,8 +110,8 @@ def test_brax_observation_size_is_traced_not_run():
         return type(base).reset(base, rng)
 
     base.reset = reset
-    assert env.observation_size == eager == 4
-    assert env.observation_size == eager and seen == [True]  # traced once, then cached
+    assert env.observation_size == expected
+    assert env.observation_size == expected and seen == [True]  # traced once, then cached
 
 
 @pytest.mark.parametrize("name", ["brax-inverted_pendulum", "brax-hopper"])
