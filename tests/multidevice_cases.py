@@ -153,10 +153,13 @@ def mjx_env(name: str) -> dict:
 
 def fused(mode: str) -> dict:
     """A fused evaluation on every device equals the separate evaluation of the same agents on the
-    same devices: in data mode each device steps the (replicated) episodes beside its own envs."""
+    same devices: in data mode each device steps the (replicated) episodes beside its own envs.
+    Also: `placed_shapes` gives the shardings `place` lays the carry out with."""
     import envs
     from sac_jax.config import SACConfig, TrainConfig
+    from sac_jax.loop.sharding import place, placed_shapes
     from sac_jax.loop.trainer import ChunkControl, make_trainer, seed_keys
+    from sac_jax.run.compile_ahead import abstract
 
     sac = SACConfig(hidden_sizes=(8,), batch_size=16, normalize_observations=True)
     seeds = 2 if mode == "data" else jax.device_count()
@@ -169,6 +172,10 @@ def fused(mode: str) -> dict:
         return ChunkControl(keys, np.int32(slot), np.bool_(train), np.int32(chunk * 200))
 
     carry = t.init(seed_keys(0, seeds))
+    # What a run compiles its first chunk ahead for is what the placed carry hands it.
+    placed = abstract(place(carry, t.mesh, t.data_shards))
+    shapes = placed_shapes(jax.eval_shape(t.init, seed_keys(0, seeds)), t.mesh, t.data_shards)
+    assert jax.tree.leaves(shapes) == jax.tree.leaves(placed), "placed_shapes differs from place"
     for chunk in range(2):  # 400 env steps: updates from step 200 on
         carry, metrics = t.train_chunk(carry, control(-1, True, chunk))
     assert np.all(np.isfinite(np.asarray(metrics["critic_loss"])))

@@ -1,4 +1,4 @@
-"""The first chunk compiled beside the warm-up: one compile of it, and the same run as without."""
+"""The first chunk compiled before the initial state: one compile of it, and the same run as without."""
 
 from __future__ import annotations
 
@@ -11,7 +11,10 @@ import run_helpers as runs
 from jax._src import monitoring
 from rich.console import Console
 
+import envs
 from sac_jax import run
+from sac_jax.loop.sharding import place, placed_shapes
+from sac_jax.loop.trainer import agent_keys, make_trainer
 from sac_jax.run import compile_ahead
 
 QUIET = Console(stderr=True, quiet=True)
@@ -32,24 +35,34 @@ def compiles():
     monitoring.unregister_event_duration_listener(listen)
 
 
-def test_a_run_compiles_its_chunk_once_and_trains_as_without_compiling_ahead(tmp_path, monkeypatch, compiles):
-    flags = dict(total_steps=3000, checkpoint_every=100_000, fused_eval=False)
+@pytest.mark.parametrize("fused_eval", [False, True])
+def test_a_run_compiles_its_chunk_once_and_trains_as_without_compiling_ahead(
+    tmp_path, monkeypatch, compiles, fused_eval
+):
+    """Ahead of the initial state's program: the chunk's calls find the program compiled from
+    shapes alone (one compile), and the run is the one that compiles nothing ahead."""
+    flags = dict(total_steps=2000 if fused_eval else 3000, checkpoint_every=100_000, fused_eval=fused_eval)
+    chunk_program = "jit(fused_chunk_one)" if fused_eval else "jit(train_chunk_one)"
+    started = []
+    start = compile_ahead.start
+    monkeypatch.setattr(compile_ahead, "start", lambda *args: started.append(args) or start(*args))
     ahead = run.start(runs.config(tmp_path / "ahead", **flags), console=QUIET)
-    assert compiles["jit(train_chunk_one)"] == 1
+    assert len(started) == 1 and compiles[chunk_program] == 1
     monkeypatch.setenv(compile_ahead.SWITCH, "0")
     alone = run.start(runs.config(tmp_path / "alone", **flags), console=QUIET)
     runs.assert_trees_equal(ahead.carry, alone.carry)
     assert runs.progress_rows(tmp_path / "ahead") == runs.progress_rows(tmp_path / "alone")
 
 
-def test_a_fused_run_compiles_nothing_ahead_and_its_chunk_once(tmp_path, monkeypatch, compiles):
-    """Nothing comes before a fused run's first chunk to compile beside; its compile, timed apart
-    from its run (`ChunkDriver._compile_chunk`), is the one the chunk's calls use."""
-    started = []
-    monkeypatch.setattr(compile_ahead, "start", lambda *args: started.append(args))
-    run.start(runs.config(tmp_path / "run", total_steps=2000, fused_eval=True), console=QUIET)
-    assert started == []
-    assert compiles["jit(fused_chunk_one)"] == 1
+def test_the_placed_shapes_are_the_placed_carrys():
+    """What the chunk is compiled ahead for is what it is later called with (sharding.place)."""
+    config = runs.config(None, fused_eval=True, replay_sampling="per")
+    trainer = make_trainer(config, envs.make(config.env))
+    keys = agent_keys(config)
+    placed = place(trainer.init(keys), trainer.mesh, trainer.data_shards)
+    shapes = placed_shapes(jax.eval_shape(trainer.init, keys), trainer.mesh, trainer.data_shards)
+    assert jax.tree.structure(shapes) == jax.tree.structure(placed)
+    assert jax.tree.leaves(shapes) == jax.tree.leaves(compile_ahead.abstract(placed))
 
 
 def test_the_spec_of_an_uncommitted_array_has_no_sharding_and_a_committed_one_keeps_it():

@@ -101,14 +101,35 @@ def place(carry: Carry, mesh: Mesh | None, data_shards: int) -> Carry:
     arrays are: a new run and a resumed one then hand the chunk arguments of the same shardings,
     which are part of the compiled program and of its key in the persistent compile cache, so that
     a resumed run loads the chunk that the new run compiled instead of compiling it again."""
+    return jax.device_put(carry, _placements(carry, mesh, data_shards))
+
+
+def placed_shapes(shapes: Carry, mesh: Mesh | None, data_shards: int) -> Carry:
+    """What `place` gives for a carry of `shapes` (jax.eval_shape of the trainer's init), as
+    abstract values: the shapes, dtypes, weak types and shardings that a program lowered before
+    the carry exists needs in order to be the program that the placed carry's call would compile."""
+    placements = _placements(shapes, mesh, data_shards)
+
+    def placed(sharding, subtree):
+        return jax.tree.map(
+            lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding, weak_type=x.weak_type),
+            subtree,
+        )
+
+    if not isinstance(placements, Carry):  # one sharding for every array
+        return placed(placements, shapes)
+    return jax.tree.map(placed, placements, shapes)
+
+
+def _placements(carry: Carry, mesh: Mesh | None, data_shards: int):
+    """The shardings `place` lays `carry` out with: one for every array, or a tree of them."""
     if mesh is None:
-        return jax.device_put(carry, SingleDeviceSharding(jax.devices()[0]))
+        return SingleDeviceSharding(jax.devices()[0])
     if data_shards == 1:
         specs = jax.tree.map(lambda _: P(AXIS), carry)
     else:
         specs = carry_specs(carry.priorities is not None, carry.evals is not None)
-    shardings = jax.tree.map(lambda spec: NamedSharding(mesh, spec), specs)
-    return jax.device_put(carry, shardings)
+    return jax.tree.map(lambda spec: NamedSharding(mesh, spec), specs)
 
 
 def reshard_replay(buffer: ReplayState, old_shards: int, new_shards: int) -> ReplayState:

@@ -1,11 +1,12 @@
-"""The first training chunk's program compiled on a thread of its own while the warm-up runs.
+"""The first training chunk's program compiled on a thread of its own beside what comes before it.
 
-A run that evaluates apart from training (config.fused_eval off) compiles three large programs
-before its first chunk, one after another: the warm-up (prefill), the evaluation and the training
-chunk. The chunk's compile needs only the carry's shapes, so it can overlap the other two. On an
-H200 the warm-up with its evaluation and the first chunk each took about 95 s to compile for
-Brax's Ant at 4,096 envs (`benchmarks/RESULTS.md`, the soak), so the overlap can save up to half
-of the time before training starts.
+The chunk's compile needs only the carry's shapes and shardings (`sharding.placed_shapes`), so it
+can begin before the initial state exists and overlap the programs that come first: the initial
+state's (on an H200, 92 s of set-up for the Ant study's 16 agents, against 175 s of the chunk's
+compile) and, in a run that evaluates apart from training (config.fused_eval off), the warm-up
+(prefill) and the first evaluation too (on an H200 the warm-up with its evaluation and the first
+chunk each took about 95 s to compile for Brax's Ant at 4,096 envs, `benchmarks/RESULTS.md`, the
+soak).
 
 JAX keeps a program compiled from the same lowered module with the same shardings, so the chunk's
 first call finds the program this thread compiled and does not compile again, as long as it waits

@@ -33,7 +33,7 @@ from rich.progress import Progress
 
 from sac_jax.config import TrainConfig, checkpoint_chunks, to_dict
 from sac_jax.loop import guard
-from sac_jax.loop.sharding import place
+from sac_jax.loop.sharding import place, placed_shapes
 from sac_jax.loop.trainer import Carry, Trainer, agent_keys
 from sac_jax.run import compile_ahead, compile_cache, evaluation, resources, stop_signals, terminal
 from sac_jax.run.checkpoint import CheckpointStore
@@ -107,6 +107,7 @@ class ChunkDriver:
     ):
         config, trainer = job.config, job.trainer
         self.config, self.trainer, self.schedule, self.console = config, trainer, trainer.schedule, console
+        self.carry_shapes = job.carry_shapes
         self.run_dir = run_dir
         self.seeds, self.variants = config.agent_seeds(), config.agent_variants()
         self.eval_key = jax.random.PRNGKey(config.seed + 1_000_003)
@@ -137,7 +138,7 @@ class ChunkDriver:
         self.chunk = first_chunk
         self.saved_chunk = first_chunk if restored is not None else None
         self.progress: Progress | None = None
-        # The first chunk's compile under way beside the warm-up and first evaluation (begin).
+        # The first chunk's compile under way beside what comes before the chunk (begin).
         self.chunk_compile: compile_ahead.CompileAhead | None = None
         # `stop_by` (a time.perf_counter() instant): no chunk begins that, with the checkpoint
         # written after it, would end later. A checkpoint holds the whole carry, the replay's
@@ -219,11 +220,12 @@ class ChunkDriver:
         return to show first (NaN where none is known yet)."""
         if self.restored:
             return self.evaluation.resumed_row(self.record)
+        mesh, shards = self.trainer.mesh, self.trainer.data_shards
+        # The chunk needs only the placed carry's shapes, so its compile (on an H200, 175 s for the
+        # Ant study's 16 agents) begins before the initial state's program compiles and runs (92 s).
+        self.compile_chunk_ahead(placed_shapes(self.carry_shapes, mesh, shards))
         # Laid out as a resumed run's carry is, so that both compile one program (sharding.place).
-        self.carry = place(
-            self.trainer.init(agent_keys(self.config)), self.trainer.mesh, self.trainer.data_shards
-        )
-        self.compile_chunk_ahead()
+        self.carry = place(self.trainer.init(agent_keys(self.config)), mesh, shards)
         if self.schedule.prefill_steps:  # none in a fused run: its first chunk collects the warm-up
             self.carry = self.trainer.prefill(self.carry)
         return self.evaluation.first_row()
@@ -317,14 +319,16 @@ class ChunkDriver:
             lower(self.carry, *inputs).compile()
         self.chunk_compiled = True
 
-    def compile_chunk_ahead(self) -> None:
-        """Starts the first chunk's compile beside the warm-up and evaluation that come before it,
-        where the evaluation strategy has them."""
-        if self.evaluation.compiles_first_chunk_ahead:
-            self.chunk_compile = compile_ahead.start(self.trainer.train_chunk, self.carry)
-            # Waiting for it is then the first chunk's compile (where it failed, the chunk's
-            # call compiles, and that time counts as the chunk's: the estimate errs long).
-            self.chunk_compiled = self.chunk_compile is not None
+    def compile_chunk_ahead(self, carry=None) -> None:
+        """Starts the next chunk's compile on a thread of its own, beside what comes before the
+        chunk: for `carry` (abstract values will do; default the run's carry) and the chunk's
+        other inputs as the evaluation strategy will hand them."""
+        carry = self.carry if carry is None else carry
+        inputs = self.evaluation.chunk_inputs_ahead(self.chunk)
+        self.chunk_compile = compile_ahead.start(self.trainer.train_chunk, carry, *inputs)
+        # Waiting for it is then the first chunk's compile (where it failed, the chunk's call
+        # compiles, and that time counts as the chunk's: the estimate errs long).
+        self.chunk_compiled = self.chunk_compile is not None
 
     def wait_for_chunk_compile(self) -> None:
         """Until the first chunk's compile ahead (if any) has ended: calling the chunk while it runs

@@ -10,6 +10,8 @@ The hooks, in the order the driver calls them:
   logged_through(record)   a resumed run's last progress row that stands (later ones are redone)
   first_row()              a new run's first row (or its start), after the warm-up
   resumed_row(record)      a resumed run's row that its checkpoint left to log, if any
+  chunk_inputs_ahead(chunk) inputs of the shapes `chunk_inputs` will give, beginning nothing
+                           (for the chunk's compile ahead, which may start before the warm-up)
   chunk_inputs(chunk)      what `trainer.train_chunk` takes beside the carry
   undo_chunk()             the chunk's compile failed: forget what `chunk_inputs` began
   chunk_done(...)          the chunk's row (or its evaluation's start); the return to show
@@ -23,7 +25,9 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 import jax
+import numpy as np
 
+from sac_jax.loop.carry import ChunkControl
 from sac_jax.run.fused_rows import FusedRows, json_metrics, metrics_from_json
 
 
@@ -45,12 +49,10 @@ class ChunkDriver(Protocol):
     def log_row(self, chunk, wall_time, returns, lengths, metrics, steps_per_sec) -> float: ...
     def report(self, chunk: int, last_return: float, metrics: dict, rate: float) -> None: ...
     def save(self, chunk: int, pending: dict | None = None) -> None: ...
-    def compile_chunk_ahead(self) -> None: ...
+    def compile_chunk_ahead(self, carry=None) -> None: ...
 
 
 class SeparateEvaluation:
-    # The first chunk compiles beside the warm-up and first evaluation, which come before it.
-    compiles_first_chunk_ahead = True
     # The last chunk's checkpoint is written when it ends, like any other.
     last_checkpoint_waits = False
 
@@ -82,6 +84,9 @@ class SeparateEvaluation:
         pending = record["pending_row"]
         return self.evaluate(self.driver.chunk, metrics_from_json(pending["metrics"]), pending["rate"])
 
+    def chunk_inputs_ahead(self, chunk: int) -> tuple:
+        return ()
+
     def chunk_inputs(self, chunk: int) -> tuple:
         return ()
 
@@ -108,8 +113,7 @@ class SeparateEvaluation:
 
 class FusedEvaluation:
     # A fused run has no warm-up or evaluation before its first chunk: that chunk collects the
-    # warm-up and evaluates the untrained agent, so it compiles alone.
-    compiles_first_chunk_ahead = False
+    # warm-up and evaluates the untrained agent, so its compile overlaps the initial state's alone.
     # The last checkpoint waits for the last evaluations (`finish`).
     last_checkpoint_waits = True
 
@@ -134,6 +138,14 @@ class FusedEvaluation:
 
     def resumed_row(self, record: dict) -> float:
         return float("nan")  # its waiting rows are logged as their evaluations end
+
+    def chunk_inputs_ahead(self, chunk: int) -> tuple:
+        d = self.driver
+        return (
+            ChunkControl(
+                d.eval_keys(chunk), np.int32(-1), np.bool_(True), np.int32(d.env_steps_after(chunk))
+            ),
+        )
 
     def chunk_inputs(self, chunk: int) -> tuple:
         d = self.driver
