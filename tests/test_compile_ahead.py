@@ -15,7 +15,7 @@ import envs
 from sac_jax import run
 from sac_jax.loop.sharding import place, placed_shapes
 from sac_jax.loop.trainer import agent_keys, make_trainer
-from sac_jax.run import compile_ahead
+from sac_jax.run import compile_ahead, driver
 
 QUIET = Console(stderr=True, quiet=True)
 COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
@@ -43,11 +43,13 @@ def test_a_run_compiles_its_chunk_once_and_trains_as_without_compiling_ahead(
     shapes alone (one compile), and the run is the one that compiles nothing ahead."""
     flags = dict(total_steps=2000 if fused_eval else 3000, checkpoint_every=100_000, fused_eval=fused_eval)
     chunk_program = "jit(fused_chunk_one)" if fused_eval else "jit(train_chunk_one)"
-    started = []
-    start = compile_ahead.start
-    monkeypatch.setattr(compile_ahead, "start", lambda *args: started.append(args) or start(*args))
+    events = []
+    start, place_carry = compile_ahead.start, driver.place
+    monkeypatch.setattr(compile_ahead, "start", lambda *args: events.append("compile") or start(*args))
+    monkeypatch.setattr(driver, "place", lambda *args: events.append("place") or place_carry(*args))
     ahead = run.start(runs.config(tmp_path / "ahead", **flags), console=QUIET)
-    assert len(started) == 1 and compiles[chunk_program] == 1
+    assert events == ["compile", "place"]  # begun before the initial state exists
+    assert compiles[chunk_program] == 1
     monkeypatch.setenv(compile_ahead.SWITCH, "0")
     alone = run.start(runs.config(tmp_path / "alone", **flags), console=QUIET)
     runs.assert_trees_equal(ahead.carry, alone.carry)
