@@ -5,7 +5,9 @@ import csv
 import json
 import os
 
-from benchmarks.studies import report_study
+import pytest
+
+from benchmarks.studies import report_study, versus_base
 from sac_jax.config import to_dict
 from sac_jax.loop import study
 from sac_jax.validation import validate
@@ -63,6 +65,16 @@ def test_collect_draws_five_figures_and_a_row_per_variant(tmp_path):
     assert [r["final_min"] for r in summary["rows"]] == [100 * v + 20 for v in range(8)]
     assert summary["wall_s"] == 20.0 and len(os.listdir(study_dir / "variants")) == 8
     assert "SELU (LeCun-normal init)" in table and "0.3 min of training" in table
+    # Against the base, evaluation by evaluation: variant v is 100 v above it at each of the two
+    # evaluations after the first.
+    sac_128 = summary["against_base"]["SAC-128"]
+    assert sac_128["final_seeds"] == {"0": 120.0, "1": 121.0}
+    assert sac_128["last3_mean"] == 110.5 and (sac_128["ahead"], sac_128["of"]) == (2, 2)
+    assert sac_128["ahead_last10"] == 2 and sac_128["base_ratio"] == 20.5 / 120.5
+    assert (
+        "| SAC-256 (baseline) | 20, 21 | 10 | - |" in table
+        and "| SAC-128 | 120, 121 | 110 | 2 of 2 |" in table
+    )
 
 
 def test_the_sampling_study_is_uniform_ere_and_per_on_the_same_baseline(tmp_path):
@@ -208,3 +220,21 @@ def test_bad_stop_flags_are_refused_on_one_line(tmp_path):
         lines = result.stderr.strip().splitlines()
         assert result.returncode != 0 and len(lines) == 1 and lines[0].startswith(f"error: {says}")
         assert not os.listdir(tmp_path)
+
+
+def test_a_variant_is_set_against_the_base_only_at_the_same_evaluations(tmp_path):
+    def write(name, steps):
+        path = tmp_path / name
+        with open(path, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=["env_steps", "seed", "eval_return_mean"])
+            writer.writeheader()
+            for seed in (1, 0):  # rows need not come in seed order
+                for i, step in enumerate(steps):
+                    writer.writerow(dict(env_steps=step, seed=seed, eval_return_mean=i + 10 * seed))
+        return str(path)
+
+    base = write("base.csv", [0, 10, 20, 30])
+    behind = versus_base.against(base, write("same.csv", [0, 10, 20, 30]))
+    assert behind["final_seeds"] == {"0": 3.0, "1": 13.0} and (behind["ahead"], behind["of"]) == (0, 3)
+    with pytest.raises(ValueError, match="not evaluated at the same env steps"):
+        versus_base.against(base, write("other.csv", [0, 10, 20]))

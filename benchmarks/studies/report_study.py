@@ -45,7 +45,8 @@ calls.json with the device, commit and command of each call that trained it; its
 removed once it is complete),
 one progress CSV per variant (variants/), the five figures in the report's form
 (<env>-<study>.png/.svg: mean of the seeds, min-max band, env steps on x) and summary.json plus
-summary.md (final and best returns per variant, the program's wall time). Prints the table last.
+summary.md (final and best returns per variant, the program's wall time, and each variant against
+the base evaluation by evaluation: versus_base.py). Prints the tables last.
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ from typing import NamedTuple
 from rich.console import Console
 
 from benchmarks.common import RESULTS, command_line, commit, device_name, host_cpu
+from benchmarks.studies import versus_base
 from benchmarks.studies.ablations import curve_summary
 from sac_jax import cli, presets, run
 from sac_jax.cli import fail
@@ -335,6 +337,9 @@ def collect(study_dir: str, env: str, stopped: bool = False) -> str:
         curves = [(labels[i], paths[specs[i]]) for i in members]
         plot_curves(curves, [figure + ".png", figure + ".svg"], title=f"{env}: {study.replace('_', ' ')}")
     rows = [curve_summary(labels[i], paths[specs[i]]) for i in range(len(specs))]
+    # The base is every kind's first variant; the others against it, evaluation by evaluation.
+    others = [(labels[i], paths[specs[i]]) for i in range(1, len(specs))]
+    against_base = {label: versus_base.against(paths[specs[0]], path) for label, path in others}
     parts = []
     for path, part_config in configs.items():
         record_path = os.path.join(path, "study.json")
@@ -359,12 +364,16 @@ def collect(study_dir: str, env: str, stopped: bool = False) -> str:
                     part[key] = ", ".join(sorted({c[key] for c in calls}))
         parts.append(part)
     wall_s = round(sum(p["wall_s"] for p in parts), 1)
-    summary = dict(env=env, wall_s=wall_s, rows=rows, studies=kind.figures, programs=parts)
+    summary = dict(
+        env=env, wall_s=wall_s, rows=rows, against_base=against_base, studies=kind.figures, programs=parts
+    )
     if len(parts) == 1:  # one program's record at the top, as the whole study has always been written
         summary.update({k: v for k, v in parts[0].items() if k in ("device", "commit", "command")})
     with open(os.path.join(study_dir, "summary.json"), "w") as f:
         json.dump(summary, f, indent=2)
-    table = markdown_table(rows, parts)
+    table = (
+        markdown_table(rows, parts) + "\n\n" + versus_base.markdown_table(labels[0], paths[specs[0]], others)
+    )
     commands = "; ".join(f"{p.get('command', '?')}, commit {p.get('commit', '?')}" for p in parts)
     with open(os.path.join(study_dir, "summary.md"), "w") as f:
         f.write(f"{env}, {kind.title} ({commands})\n\n{table}\n")
