@@ -71,6 +71,7 @@ def test_collect_draws_five_figures_and_a_row_per_variant(tmp_path):
     assert sac_128["final_seeds"] == {"0": 120.0, "1": 121.0}
     assert sac_128["last3_mean"] == 110.5 and (sac_128["ahead"], sac_128["of"]) == (2, 2)
     assert sac_128["ahead_last10"] == 2 and sac_128["base_ratio"] == 20.5 / 120.5
+    assert (sac_128["above_all"], sac_128["below_all"], sac_128["apart_at_end"]) == (2, 0, True)
     assert (
         "| SAC-256 (baseline) | 20, 21 | 10 | - |" in table
         and "| SAC-128 | 120, 121 | 110 | 2 of 2 |" in table
@@ -236,5 +237,6 @@ def test_a_variant_is_set_against_the_base_only_at_the_same_evaluations(tmp_path
     base = write("base.csv", [0, 10, 20, 30])
     behind = versus_base.against(base, write("same.csv", [0, 10, 20, 30]))
     assert behind["final_seeds"] == {"0": 3.0, "1": 13.0} and (behind["ahead"], behind["of"]) == (0, 3)
+    assert (behind["above_all"], behind["below_all"], behind["apart_at_end"]) == (0, 0, False)
     with pytest.raises(ValueError, match="not evaluated at the same env steps"):
         versus_base.against(base, write("other.csv", [0, 10, 20]))

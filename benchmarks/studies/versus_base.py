@@ -8,6 +8,9 @@ For a variant whose agents were evaluated at the same env steps as the base's:
   ahead / of         evaluations after the first (the untrained agents) at which the variant's mean
                      over seeds is above the base's
   ahead_last10       the same over the last ten evaluations
+  above_all          evaluations after the first at which every seed is above every seed of the base
+  below_all          ... below every seed of the base (with above_all: the seed ranges apart)
+  apart_at_end       whether the ranges are apart at the last evaluation
   base_ratio         the base's final mean over the variant's
 """
 
@@ -44,12 +47,17 @@ def against(base_csv: str, variant_csv: str) -> dict:
         raise ValueError(f"{variant_csv} and {base_csv} were not evaluated at the same env steps")
     mean, base_mean = returns.mean(axis=0), base.mean(axis=0)
     ahead = mean[1:] > base_mean[1:]
+    above = returns.min(axis=0)[1:] > base.max(axis=0)[1:]
+    below = returns.max(axis=0)[1:] < base.min(axis=0)[1:]
     return dict(
         final_seeds={str(s): float(r) for s, r in zip(seeds, returns[:, -1], strict=True)},
         last3_mean=float(mean[-LAST:].mean()),
         ahead=int(ahead.sum()),
         of=int(ahead.size),
         ahead_last10=int(ahead[-RECENT:].sum()),
+        above_all=int(above.sum()),
+        below_all=int(below.sum()),
+        apart_at_end=bool(above[-1] or below[-1]),
         base_ratio=float(base_mean[-1] / mean[-1]),
     )
 
@@ -60,16 +68,18 @@ def markdown_table(base_label: str, base_csv: str, labelled_csvs: list[tuple[str
     header = ", ".join(str(s) for s in seeds)
     lines = [
         f"| variant | final return of seeds {header} | mean of the last {LAST} evaluations | "
-        f"ahead of the base in the mean | of the last {RECENT} | base / variant at the end |",
-        "|---|---|---:|---:|---:|---:|",
+        f"ahead of the base in the mean | of the last {RECENT} | seed ranges apart: above / below "
+        "the base's | base / variant at the end |",
+        "|---|---|---:|---:|---:|---:|---:|",
         f"| {base_label} | {', '.join(f'{r:,.0f}' for r in base[:, -1])} | "
-        f"{base.mean(axis=0)[-LAST:].mean():,.0f} | - | - | - |",
+        f"{base.mean(axis=0)[-LAST:].mean():,.0f} | - | - | - | - |",
     ]
     for label, path in labelled_csvs:
         r = against(base_csv, path)
         finals = ", ".join(f"{v:,.0f}" for v in r["final_seeds"].values())
         lines.append(
             f"| {label} | {finals} | {r['last3_mean']:,.0f} | {r['ahead']} of {r['of']} | "
-            f"{r['ahead_last10']} of {min(RECENT, r['of'])} | {r['base_ratio']:.2f}x |"
+            f"{r['ahead_last10']} of {min(RECENT, r['of'])} | {r['above_all']} / {r['below_all']}"
+            f"{' (apart at the end)' if r['apart_at_end'] else ''} | {r['base_ratio']:.2f}x |"
         )
     return "\n".join(lines)
