@@ -228,6 +228,7 @@ def checkpoint(run_dir: str) -> dict:
 def distributed(run_dir: str, coordinator: str, processes: str, process_id: str) -> dict:
     """A 2-chunk data-parallel pendulum run over every device of `processes` processes (one
     process: no jax.distributed); returns its evaluation returns and actor parameters."""
+    from jax._src import monitoring
     from rich.console import Console
 
     from sac_jax import run
@@ -235,7 +236,17 @@ def distributed(run_dir: str, coordinator: str, processes: str, process_id: str)
 
     if int(processes) > 1:
         jax.distributed.initialize(coordinator, int(processes), int(process_id))
+    compiles = []
+
+    def listen(event, duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration" and "chunk" in str(kwargs.get("fun_name")):
+            compiles.append(kwargs.get("fun_name"))
+
+    monitoring.register_event_duration_secs_listener(listen)
     result = run.start(runs.config(run_dir, total_steps=2000), console=Console(stderr=True, quiet=True))
+    monitoring.unregister_event_duration_listener(listen)
+    # Compiled ahead from the placed carry's shapes (sharding.placed_shapes), then called: once.
+    assert len(compiles) == 1, compiles
     _replicas_equal(result.carry.sac)
     leaves = jax.tree.leaves(result.carry.sac.actor_params)
     params = np.concatenate([np.asarray(x.addressable_shards[0].data).ravel() for x in leaves])
