@@ -338,8 +338,9 @@ def collect(study_dir: str, env: str, stopped: bool = False) -> str:
         plot_curves(curves, [figure + ".png", figure + ".svg"], title=f"{env}: {study.replace('_', ' ')}")
     rows = [curve_summary(labels[i], paths[specs[i]]) for i in range(len(specs))]
     # The base is every kind's first variant; the others against it, evaluation by evaluation.
-    others = [(labels[i], paths[specs[i]]) for i in range(1, len(specs))]
-    against_base = {label: versus_base.against(paths[specs[0]], path) for label, path in others}
+    against_base = {
+        labels[i]: versus_base.against(paths[specs[0]], paths[specs[i]]) for i in range(1, len(specs))
+    }
     parts = []
     for path, part_config in configs.items():
         record_path = os.path.join(path, "study.json")
@@ -372,7 +373,9 @@ def collect(study_dir: str, env: str, stopped: bool = False) -> str:
     with open(os.path.join(study_dir, "summary.json"), "w") as f:
         json.dump(summary, f, indent=2)
     table = (
-        markdown_table(rows, parts) + "\n\n" + versus_base.markdown_table(labels[0], paths[specs[0]], others)
+        markdown_table(rows, parts)
+        + "\n\n"
+        + versus_base.markdown_table(labels[0], paths[specs[0]], against_base)
     )
     commands = "; ".join(f"{p.get('command', '?')}, commit {p.get('commit', '?')}" for p in parts)
     with open(os.path.join(study_dir, "summary.md"), "w") as f:

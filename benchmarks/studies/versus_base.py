@@ -62,8 +62,9 @@ def against(base_csv: str, variant_csv: str) -> dict:
     )
 
 
-def markdown_table(base_label: str, base_csv: str, labelled_csvs: list[tuple[str, str]]) -> str:
-    """One row for the base (its seeds and last three evaluations) and one per variant."""
+def markdown_table(base_label: str, base_csv: str, results: dict[str, dict]) -> str:
+    """One row for the base (its seeds and last three evaluations) and one per variant, from its
+    `against` figures (`results`: label to figures)."""
     seeds, _, base = read_seeds(base_csv)
     header = ", ".join(str(s) for s in seeds)
     lines = [
@@ -74,8 +75,7 @@ def markdown_table(base_label: str, base_csv: str, labelled_csvs: list[tuple[str
         f"| {base_label} | {', '.join(f'{r:,.0f}' for r in base[:, -1])} | "
         f"{base.mean(axis=0)[-LAST:].mean():,.0f} | - | - | - | - |",
     ]
-    for label, path in labelled_csvs:
-        r = against(base_csv, path)
+    for label, r in results.items():
         finals = ", ".join(f"{v:,.0f}" for v in r["final_seeds"].values())
         lines.append(
             f"| {label} | {finals} | {r['last3_mean']:,.0f} | {r['ahead']} of {r['of']} | "

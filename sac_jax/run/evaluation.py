@@ -25,10 +25,8 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 import jax
-import numpy as np
 
-from sac_jax.loop.carry import ChunkControl
-from sac_jax.run.fused_rows import FusedRows, json_metrics, metrics_from_json
+from sac_jax.run.fused_rows import FusedRows, chunk_control, json_metrics, metrics_from_json
 
 
 class ChunkDriver(Protocol):
@@ -141,11 +139,7 @@ class FusedEvaluation:
 
     def chunk_inputs_ahead(self, chunk: int) -> tuple:
         d = self.driver
-        return (
-            ChunkControl(
-                d.eval_keys(chunk), np.int32(-1), np.bool_(True), np.int32(d.env_steps_after(chunk))
-            ),
-        )
+        return (chunk_control(d.eval_keys(chunk), -1, True, d.env_steps_after(chunk)),)
 
     def chunk_inputs(self, chunk: int) -> tuple:
         d = self.driver

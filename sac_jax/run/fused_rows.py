@@ -64,7 +64,7 @@ class FusedRows:
                 assert not any(
                     r["begun"] and r["chunk"] % self.slots == slot for r in self.rows if r is not row
                 ), "an evaluation slot was reused before its row was logged"
-        return ChunkControl(keys, np.int32(slot), np.bool_(train), np.int32(env_steps))
+        return chunk_control(keys, slot, train, env_steps)
 
     def take_finished(self, carry: Carry) -> list[tuple[dict, np.ndarray, np.ndarray]]:
         """The rows whose evaluation is over, oldest first, each with its (num_seeds, episodes)
@@ -81,3 +81,9 @@ class FusedRows:
                 done.append((row, total[:, slot], length[:, slot]))
         self.rows = [row for row in self.rows if all(row is not d[0] for d in done)]
         return sorted(done, key=lambda d: d[0]["chunk"])
+
+
+def chunk_control(keys: jax.Array, slot: int, train: bool, env_steps: int) -> ChunkControl:
+    """A chunk's control with the dtypes every chunk's call hands it (slot -1: none begins), so that
+    the first chunk's compile ahead and the chunks' calls are one program."""
+    return ChunkControl(keys, np.int32(slot), np.bool_(train), np.int32(env_steps))
