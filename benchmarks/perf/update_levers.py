@@ -16,6 +16,8 @@ XLA reads its flags once per process, so every variant runs in a child process o
   cublas         matmuls through cuBLAS instead of XLA's Triton gemm fusions, which split the
                  256-deep contractions in four (split-K) and leave four partial products to sum
   tf32-unroll-4  the two that paid at afaaab0 (H200), together: do they add up?
+  no-autotune    XLA's autotuner off (--xla_gpu_autotune_level=0): its share of the compile, and
+                 what the kernels it picks are worth
 For each: microseconds per update of a scan of `--updates` pure updates (twin Q, tuned alpha, hidden
 256 x 256, Ant's sizes) at batch 256 with one seed, and at batch 512 (Brax's SAC setting) with one
 seed and with 8 seeds vmapped in one program (issue 5's target 3), and the time to set them up
@@ -57,6 +59,7 @@ VARIANTS = {
     "no-graphs": Variant(env={"XLA_FLAGS": "--xla_gpu_enable_command_buffer="}),
     "cublas": Variant(env={"XLA_FLAGS": "--xla_gpu_enable_triton_gemm=false"}),
     "tf32-unroll-4": Variant(env={"JAX_DEFAULT_MATMUL_PRECISION": "tensorfloat32"}, unroll=4),
+    "no-autotune": Variant(env={"XLA_FLAGS": "--xla_gpu_autotune_level=0"}),
 }
 # (batch size, seeds) of each measurement
 SHAPES = ((256, 1), (512, 1), (512, 8))
