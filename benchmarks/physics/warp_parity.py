@@ -14,9 +14,10 @@ accelerometer on its root body here, which changes no dynamics. Those are the fo
 own forward pass, not of the call after the step that Gymnasium makes (and C's column here): the
 two agree at rest only, so the cfrc_ext rows compare like with like only once the Ant has settled.
 Prints, per task and step count, the largest absolute difference from MuJoCo C of each
-implementation. `--time-envs N ...` also times one env
-step (the task's frame skip of physics steps, and the contact forces where it observes them) of
-N envs for each implementation, after a compiling call, as the mean of `--repeats` calls.
+implementation. `--time-envs N ...` then times one env step (the task's frame skip of physics
+steps, and the contact forces where it observes them) of N envs for each implementation, after a
+compiling call, as the mean of `--repeats` calls. Each figure is printed as soon as it is measured
+and, with `--out DIR`, written to DIR/warp_parity-<card>.json.
 """
 
 from __future__ import annotations
@@ -61,6 +62,21 @@ def task_model(task: str):
     return model, True, env.frame_skip
 
 
+def world_data(model, mx, impl: str, worlds: int):
+    """MJX's data for one of `worlds` worlds. Warp keeps one contact pool for every world of a call,
+    so it is sized as the project's env sizes it (`envs.warp_physics`); with MJX's default pool (48
+    contacts) a batch of Ants overflows it and drops contacts, which changes the physics timed."""
+    from mujoco import mjx
+
+    if impl != "warp":
+        return mjx.make_data(mx)
+    from envs.warp_physics import CONSTRAINTS_PER_WORLD, CONTACTS_PER_WORLD
+
+    return mjx.make_data(
+        model, impl="warp", naconmax=CONTACTS_PER_WORLD * worlds, njmax=CONSTRAINTS_PER_WORLD
+    )
+
+
 def mjx_steps(model, impl: str, qpos, qvel, ctrl, steps: int, contact_forces: bool):
     """(qpos, qvel, cfrc_ext) after `steps` physics steps of each state, batched in one jit."""
     import jax
@@ -71,10 +87,7 @@ def mjx_steps(model, impl: str, qpos, qvel, ctrl, steps: int, contact_forces: bo
     n = qpos.shape[0]
 
     def one(qp, qv, c):
-        if impl == "warp":  # contacts for all worlds, constraints per world
-            data = mjx.make_data(model, impl="warp", naconmax=64 * n, njmax=256)
-        else:
-            data = mjx.make_data(mx)
+        data = world_data(model, mx, impl, n)
         data = mjx.forward(mx, data.replace(qpos=qp, qvel=qv)).replace(ctrl=c)
         data = jax.lax.fori_loop(0, steps, lambda _, d: mjx.step(mx, d), data)
         if impl == "jax" and contact_forces:
@@ -94,8 +107,7 @@ def env_step_ms(model, impl: str, n: int, frame_skip: int, contact_forces: bool,
     mx = mjx.put_model(model, impl=impl)
 
     def init(_):
-        data = mjx.make_data(model, impl="warp") if impl == "warp" else mjx.make_data(mx)
-        return mjx.forward(mx, data)
+        return mjx.forward(mx, world_data(model, mx, impl, n))
 
     def step(data, ctrl):
         data = jax.lax.fori_loop(0, frame_skip, lambda _, d: mjx.step(mx, d), data.replace(ctrl=ctrl))
@@ -138,20 +150,31 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--time-envs", nargs="*", type=int, default=[], help="env counts to time")
     parser.add_argument("--repeats", type=int, default=20, help="timed env steps per count")
+    parser.add_argument(
+        "--out", default=None, help="folder for warp_parity-<card>.json, rewritten after each result"
+    )
     args = parser.parse_args()
     try:
         import warp  # noqa: F401
     except ImportError:
         sys.exit("error: warp-lang is not installed; pip install warp-lang, then run this again")
 
-    rows, times = [], []
+    from benchmarks.common import commit, device_name, write_rows
+
+    meta = dict(device=device_name(), commit=commit(), command=" ".join(["python", *sys.argv]))
+    rows = []
+
+    def record(row: dict, line: str) -> None:
+        """Prints a result as soon as it is measured and rewrites the file, so that a run cut off
+        later (a device call's limit) still leaves every figure it had."""
+        rows.append(row)
+        print(line, flush=True)
+        if args.out:
+            write_rows(args.out, "warp_parity", meta, rows)
+
+    print(f"{'task':<12} {'steps':>5} {'field':<9} {'|jax - C|':>10} {'|warp - C|':>11} {'max |C|':>9}")
     for task in args.tasks:
         model, contact_forces, frame_skip = task_model(task)
-        for n in args.time_envs:
-            ms = {
-                i: env_step_ms(model, i, n, frame_skip, contact_forces, args.repeats) for i in ("jax", "warp")
-            }
-            times.append((task, n, ms["jax"], ms["warp"]))
         rng = np.random.default_rng(args.seed)
         qpos = np.asarray(model.qpos0)[None] + rng.uniform(-0.1, 0.1, (args.envs, model.nq))
         qvel = rng.normal(0.0, 0.1, (args.envs, model.nv))
@@ -164,17 +187,33 @@ def main() -> None:
             }
             names = ("qpos", "qvel", "cfrc_ext") if contact_forces else ("qpos", "qvel")
             for i, name in enumerate(names):
-                diffs = {impl: np.abs(got[impl][i] - ref[i]).max() for impl in got}
-                rows.append((task, steps, name, diffs["jax"], diffs["warp"], np.abs(ref[i]).max()))
-    print(f"\n{'task':<12} {'steps':>5} {'field':<9} {'|jax - C|':>10} {'|warp - C|':>11} {'max |C|':>9}")
-    for task, steps, name, jax_diff, warp_diff, scale in rows:
-        print(f"{task:<12} {steps:>5} {name:<9} {jax_diff:>10.1e} {warp_diff:>11.1e} {scale:>9.1e}")
-    if times:
-        device = __import__("jax").devices()[0]
-        print(f"\nms per env step on {getattr(device, 'device_kind', device.platform)}")
+                jax_diff, warp_diff = (float(np.abs(got[impl][i] - ref[i]).max()) for impl in ("jax", "warp"))
+                scale = float(np.abs(ref[i]).max())
+                record(
+                    dict(
+                        kind="parity",
+                        task=task,
+                        steps=steps,
+                        field=name,
+                        jax_diff=jax_diff,
+                        warp_diff=warp_diff,
+                        max_abs_c=scale,
+                    ),
+                    f"{task:<12} {steps:>5} {name:<9} {jax_diff:>10.1e} {warp_diff:>11.1e} {scale:>9.1e}",
+                )
+    if args.time_envs:
+        print(f"\nms per env step on {meta['device']}")
         print(f"{'task':<12} {'envs':>6} {'jax':>9} {'warp':>9} {'jax / warp':>11}")
-        for task, n, jax_ms, warp_ms in times:
-            print(f"{task:<12} {n:>6} {jax_ms:>9.2f} {warp_ms:>9.2f} {jax_ms / warp_ms:>10.2f}x")
+    for task in args.tasks if args.time_envs else ():
+        model, contact_forces, frame_skip = task_model(task)
+        for n in args.time_envs:
+            ms = {
+                i: env_step_ms(model, i, n, frame_skip, contact_forces, args.repeats) for i in ("jax", "warp")
+            }
+            record(
+                dict(kind="env_step_ms", task=task, envs=n, jax_ms=ms["jax"], warp_ms=ms["warp"]),
+                f"{task:<12} {n:>6} {ms['jax']:>9.2f} {ms['warp']:>9.2f} {ms['jax'] / ms['warp']:>10.2f}x",
+            )
 
 
 if __name__ == "__main__":
