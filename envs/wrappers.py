@@ -94,6 +94,27 @@ class TimeFeature(Wrapper):
         return self.env.observation_size + 1
 
 
+def with_elapsed_steps(env: Env, state: State, steps: jax.Array) -> State:
+    """`state`, a reset state of `env` (unbatched), as if its episode had already run `steps` steps:
+    its TimeLimit ends it `steps` steps sooner, and a TimeFeature in `env` shows the time left.
+
+    Staggered starts (`TrainConfig.stagger_episode_starts`): envs reset together start and end
+    their episodes together for as long as none terminates (HalfCheetah never does), so the newest
+    rows of the replay all come from one phase of the episode. Cutting each env's first episode at
+    its own step spreads their phases from the first time-out on; the physics state is untouched."""
+    info = dict(state.info)
+    info["steps"] = jnp.asarray(steps, jnp.int32)
+    obs = state.obs
+    layer = env
+    while isinstance(layer, Wrapper):
+        if isinstance(layer, TimeFeature):
+            obs = obs.at[-1].set(1.0 - info["steps"].astype(jnp.float32) / layer.episode_length)
+        layer = layer.env
+    if "terminal_obs" in info:
+        info["terminal_obs"] = obs
+    return state.replace(obs=obs, info=info)
+
+
 class AutoReset(Wrapper):
     """Starts a fresh random episode after each `done`, keeping the finished episode's last obs.
 

@@ -190,6 +190,11 @@ class TrainConfig:
     time-aware agent: with time_feature the remaining time is part of the state and reaching zero
     ends the episode for good. Without time_feature the time-out is not in the state, so this
     stores targets the agent cannot predict (their "time-unaware" case)."""
+    stagger_episode_starts: bool = False
+    """Cut each training env's first episode at its own random step (uniform in [0,
+    episode_length)), so that envs reset together do not start and end every later episode together
+    (see envs.wrappers.with_elapsed_steps). The cut is a time-out, bootstrapped as any other.
+    Evaluation episodes are not cut."""
     eval_every: int = 10_000
     """Environment steps between evaluations (and rows of progress.csv)."""
     eval_episodes: int = 10

@@ -64,6 +64,28 @@ def test_timeout_terminal_stores_time_outs_as_terminations():
     np.testing.assert_allclose(data.next_obs.reshape(200, 2, 4)[ends, :, -1], 0.0, atol=1e-6)
 
 
+def test_staggered_starts_cut_each_first_episode_at_its_own_step_and_only_the_first():
+    config = dataclasses.replace(
+        SMALL, num_envs=4, timeout_terminal=True, time_feature=True, stagger_episode_starts=True
+    )
+    trainer = make_trainer(config, envs.make("pendulum"))
+    carry = trainer.prefill(trainer.init(seed_keys(0, 1)))
+    data = jax.tree.map(lambda x: np.asarray(x[0, :400]), carry.buffer.data)
+    obs, terminal = data.obs.reshape(100, 4, 4), data.terminal.reshape(100, 4)
+    # The time feature of each env's first row tells how far its first episode was cut.
+    elapsed = np.rint((1.0 - obs[0, :, -1]) * 50).astype(int)
+    assert np.all((0 <= elapsed) & (elapsed < 50)) and len(set(elapsed)) > 1
+    expected = np.zeros((100, 4))
+    for env, k in enumerate(elapsed):
+        expected[np.arange(49 - k, 100, 50), env] = 1.0  # the cut first episode, then whole ones
+    np.testing.assert_array_equal(terminal, expected)
+    # The physics starts where the unstaggered run's does: only the clock differs.
+    plain = make_trainer(dataclasses.replace(config, stagger_episode_starts=False), envs.make("pendulum"))
+    plain_obs = np.asarray(plain.prefill(plain.init(seed_keys(0, 1))).buffer.data.obs[0, :4])
+    np.testing.assert_array_equal(obs[0, :, :-1], plain_obs[:, :-1])
+    np.testing.assert_array_equal(plain_obs[:, -1], 1.0)
+
+
 def test_true_terminations_are_stored_as_terminal():
     config = dataclasses.replace(SMALL, env="probe-two-step", learning_starts=20, total_steps=40)
     trainer = make_trainer(config, envs.make("probe-two-step"))

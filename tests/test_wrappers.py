@@ -74,6 +74,21 @@ def test_time_feature_appends_the_remaining_fraction():
     assert fractions == [1.0, 0.75, 0.5, 0.25]
 
 
+def test_elapsed_steps_shorten_the_first_episode_and_show_in_the_time_feature():
+    env = wrappers.AutoReset(wrappers.TimeFeature(wrappers.TimeLimit(envs.make("pendulum"), 4), 4))
+    fresh = env.reset(jax.random.PRNGKey(0))
+    state = wrappers.with_elapsed_steps(env, fresh, 3)
+    np.testing.assert_array_equal(state.obs[:-1], fresh.obs[:-1])  # the physics is untouched
+    assert float(state.obs[-1]) == 0.25 and float(state.info["terminal_obs"][-1]) == 0.25
+    step = jax.jit(env.step)
+    done = []
+    for _ in range(5):
+        state = step(state, jnp.zeros(1))
+        done.append(float(state.done))
+    assert done == [1, 0, 0, 0, 1]  # one step left in the first episode, then whole ones
+    assert float(state.info["truncation"]) == 1.0
+
+
 def test_registry_lists_known_names_on_a_typo():
     with pytest.raises(envs.UnknownEnvError) as err:
         envs.make("antt")

@@ -88,6 +88,8 @@ class AgentSteps:
         key, key_agent, key_env = jax.random.split(key, 3)
         # Device d resets envs [d n/N, (d+1) n/N) of the single-device run, with the same keys.
         env_state = jax.vmap(self.train_env.reset)(self.own_rows(jax.random.split(key_env, self.n)))
+        if self.config.stagger_episode_starts:
+            env_state = self.staggered(env_state, jax.random.fold_in(key_env, 2))
         example = replay.transition_spec(self.obs_size, self.action_size)
         if sac_state is None:
             sac_state = self.agent.init(key_agent)
@@ -103,6 +105,14 @@ class AgentSteps:
             priorities=priority.init(self.config.buffer_size) if self.prioritized else None,
             evals=evals,
             sampler=None if sampler is None else jnp.asarray(sampler, jnp.int32),
+        )
+
+    def staggered(self, env_state: State, key: jax.Array) -> State:
+        """The training envs' first episodes cut at steps drawn for all n envs of the run (so a
+        data-parallel run cuts its envs as the single-device run does)."""
+        elapsed = jax.random.randint(key, (self.n,), 0, self.config.episode_length)
+        return jax.vmap(lambda state, steps: wrappers.with_elapsed_steps(self.train_env, state, steps))(
+            env_state, self.own_rows(elapsed)
         )
 
     def idle_evaluations(self, key_env: jax.Array, sac_state) -> EvalSlots | None:
