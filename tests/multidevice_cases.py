@@ -188,6 +188,31 @@ def fused(mode: str) -> dict:
     return {"return": float(np.mean(expected.episode_return))}
 
 
+def staggered() -> dict:
+    """Staggered episode starts on every device cut each env's first episode where the one-device
+    run cuts it: the cuts are drawn for all envs, and each device keeps its own block."""
+    import envs
+    from sac_jax.config import SACConfig, TrainConfig
+    from sac_jax.loop.trainer import make_trainer, seed_keys
+
+    config = TrainConfig(
+        **SMALL,
+        num_seeds=2,
+        device_mode="data",
+        stagger_episode_starts=True,
+        sac=SACConfig(hidden_sizes=(8,)),
+    )
+    states = [
+        jax.device_get(make_trainer(c, envs.make("pendulum")).init(seed_keys(0, 2)).env_state)
+        for c in (config, dataclasses.replace(config, devices=1))
+    ]
+    spread, one = (np.asarray(state.info["steps"]) for state in states)
+    np.testing.assert_array_equal(spread, one)
+    np.testing.assert_array_equal(np.asarray(states[0].obs), np.asarray(states[1].obs))
+    assert one.shape == (2, 4) and len(np.unique(one)) > 1, one
+    return {"steps": one.tolist()}
+
+
 def _rows(buffer) -> np.ndarray:
     """The filled replay rows of seed 0, sorted: the stored transitions regardless of which shard
     and ring row holds them (an unfilled row is all zeros; no pendulum transition is)."""

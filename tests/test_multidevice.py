@@ -56,6 +56,11 @@ def test_an_mjx_task_with_a_constraint_solver_runs_data_parallel():
     assert run_case("mjx_env", "inverted_double_pendulum", devices=2)["rows"] == 100
 
 
+def test_staggered_starts_on_four_devices_cut_the_envs_the_one_device_run_cuts():
+    steps = run_case("staggered")["steps"]
+    assert all(0 <= k < 50 for row in steps for k in row)
+
+
 @pytest.mark.parametrize("mode", ["data", "seeds"])
 def test_a_fused_evaluation_on_four_devices_is_the_separate_one(mode):
     assert np.isfinite(run_case("fused", mode)["return"])
