@@ -173,8 +173,8 @@ def main() -> None:
             write_rows(args.out, "warp_parity", meta, rows)
 
     print(f"{'task':<12} {'steps':>5} {'field':<9} {'|jax - C|':>10} {'|warp - C|':>11} {'max |C|':>9}")
-    for task in args.tasks:
-        model, contact_forces, frame_skip = task_model(task)
+    models = {task: task_model(task) for task in args.tasks}  # (model, contact forces, frame skip)
+    for task, (model, contact_forces, _) in models.items():
         rng = np.random.default_rng(args.seed)
         qpos = np.asarray(model.qpos0)[None] + rng.uniform(-0.1, 0.1, (args.envs, model.nq))
         qvel = rng.normal(0.0, 0.1, (args.envs, model.nv))
@@ -204,8 +204,7 @@ def main() -> None:
     if args.time_envs:
         print(f"\nms per env step on {meta['device']}")
         print(f"{'task':<12} {'envs':>6} {'jax':>9} {'warp':>9} {'jax / warp':>11}")
-    for task in args.tasks if args.time_envs else ():
-        model, contact_forces, frame_skip = task_model(task)
+    for task, (model, contact_forces, frame_skip) in models.items():
         for n in args.time_envs:
             ms = {
                 i: env_step_ms(model, i, n, frame_skip, contact_forces, args.repeats) for i in ("jax", "warp")
