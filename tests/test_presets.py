@@ -55,6 +55,27 @@ def test_time_to_return_reads_the_first_row_at_the_target(tmp_path):
     assert first_reaching(str(progress), -300)[0] == dict(env_steps=2000, wall_time=20.0, known_s=42.0)
 
 
+def test_time_to_return_reads_when_the_seeds_mean_reaches_the_target(tmp_path):
+    from benchmarks.perf.time_to_return import mean_of_seeds
+
+    progress = tmp_path / "progress.csv"
+    # Means -350, -325, -225; a last row that only one seed has written yet is left out.
+    progress.write_text(
+        "env_steps,wall_time,seed,eval_return_mean\n"
+        "1000,10.0,0,-500\n1000,10.0,1,-200\n"
+        "2000,20.0,0,-250\n2000,20.0,1,-400\n"
+        "3000,30.0,0,-100\n3000,30.0,1,-350\n"
+        "4000,40.0,0,900\n"
+    )
+    (tmp_path / "system.csv").write_text("env_steps,wall_time\n1000,31.5\n2000,42.0\n3000,50.0\n")
+    assert mean_of_seeds(str(progress), -300) == dict(
+        best={"return": -225.0, "env_steps": 3000, "wall_time": 30.0},
+        reached=dict(env_steps=3000, wall_time=30.0, known_s=50.0),
+    )
+    # Seed 1 alone reaches -200 (at 1000 steps, in first_reaching); their mean never does.
+    assert mean_of_seeds(str(progress), -200)["reached"] is None
+
+
 def test_the_cores_tables_are_keyed_by_the_configs_choices():
     """config.py's Literal types are the one list of each choice: the command line offers them,
     validation checks them, and the core's tables implement exactly them."""

@@ -1,4 +1,5 @@
-"""Time (wall clock, compile included) and env steps to a target return, per seed.
+"""Time (wall clock, compile included) and env steps to a target return, per seed and for the
+seeds' mean.
 
     python benchmarks/perf/time_to_return.py --env ant --preset fast --target 5000 --budget-s 600
     python benchmarks/perf/time_to_return.py --env halfcheetah --preset classic --target 10000
@@ -35,14 +36,19 @@ from benchmarks.common import RESULTS, command_line, commit, device_name, host_c
 from sac_jax import presets, run
 
 
+def evaluations_known_at(progress_csv: str) -> dict[int, float]:
+    """Env steps -> the wall time at which that row's evaluation was over (system.csv, if present)."""
+    system_csv = os.path.join(os.path.dirname(progress_csv), "system.csv")
+    if not os.path.exists(system_csv):
+        return {}
+    with open(system_csv, newline="") as f:
+        return {int(row["env_steps"]): float(row["wall_time"]) for row in csv.DictReader(f)}
+
+
 def first_reaching(progress_csv: str, target: float) -> dict[int, dict]:
     """Per seed, the first progress row whose mean return is >= target (seeds never reaching it
-    omitted), with the wall time at which its evaluation was over (system.csv's row, if present)."""
-    known: dict[int, float] = {}
-    system_csv = os.path.join(os.path.dirname(progress_csv), "system.csv")
-    if os.path.exists(system_csv):
-        with open(system_csv, newline="") as f:
-            known = {int(row["env_steps"]): float(row["wall_time"]) for row in csv.DictReader(f)}
+    omitted), with the wall time at which its evaluation was over (`known_s`)."""
+    known = evaluations_known_at(progress_csv)
     hits: dict[int, dict] = {}
     with open(progress_csv, newline="") as f:
         for row in csv.DictReader(f):
@@ -51,6 +57,30 @@ def first_reaching(progress_csv: str, target: float) -> dict[int, dict]:
                 wall = float(row["wall_time"])
                 hits[seed] = dict(env_steps=steps, wall_time=wall, known_s=known.get(steps, wall))
     return hits
+
+
+def mean_of_seeds(progress_csv: str, target: float) -> dict:
+    """The seeds' mean at each evaluation that every seed has: the best of it (return, env steps,
+    wall time) and the first at or above target (None if none), with `known_s` as in
+    first_reaching. The issue's figure for "the preset reaches the target", beside the seeds'."""
+    by_steps: dict[int, list[tuple[float, float]]] = {}
+    with open(progress_csv, newline="") as f:
+        for row in csv.DictReader(f):
+            entry = (float(row["eval_return_mean"]), float(row["wall_time"]))
+            by_steps.setdefault(int(row["env_steps"]), []).append(entry)
+    seeds = max(len(rows) for rows in by_steps.values())
+    known = evaluations_known_at(progress_csv)
+    best, reached = None, None
+    for steps in sorted(by_steps):
+        rows = by_steps[steps]
+        if len(rows) < seeds:
+            continue
+        mean, wall = sum(r for r, _ in rows) / seeds, rows[0][1]
+        if best is None or mean > best["return"]:
+            best = {"return": mean, "env_steps": steps, "wall_time": wall}
+        if reached is None and mean >= target:
+            reached = dict(env_steps=steps, wall_time=wall, known_s=known.get(steps, wall))
+    return dict(best=best, reached=reached)
 
 
 def final_returns(progress_csv: str) -> dict[int, float]:
@@ -70,6 +100,15 @@ def best_returns(progress_csv: str) -> dict[int, dict]:
             if seed not in best or value > best[seed]["return"]:
                 best[seed] = {"return": value, "env_steps": int(row["env_steps"])}
     return best
+
+
+def table_row(label: str, final: float, best: dict, hit: dict | None) -> str:
+    """One line of the printed table: a seed's figures, or the seeds' mean."""
+    steps = f"{hit['env_steps']:,}" if hit else "not reached"
+    wall = f"{hit['wall_time']:.0f}" if hit else "-"
+    known = f"{hit['known_s']:.0f}" if hit else "-"
+    best_at = f"{best['return']:,.1f} ({best['env_steps']:,})"
+    return f"{label:>4} {final:>13,.1f} {best_at:>22} {steps:>21} {wall:>8} {known:>8}"
 
 
 def main() -> None:
@@ -107,10 +146,11 @@ def main() -> None:
         config, console=Console(stderr=True), stop_by=started + args.budget_s, checkpoints=False
     )
     progress = os.path.join(run_dir, "progress.csv")
-    hits, finals, bests = (
+    hits, finals, bests, mean = (
         first_reaching(progress, args.target),
         final_returns(progress),
         best_returns(progress),
+        mean_of_seeds(progress, args.target),
     )
     summary = dict(
         env=args.env,
@@ -127,6 +167,7 @@ def main() -> None:
         seeds={
             str(s): dict(final_return=finals[s], best=bests[s], reached=hits.get(s)) for s in sorted(finals)
         },
+        mean_of_seeds=mean,
         config=dataclasses.asdict(config),
     )
     with open(os.path.join(run_dir, "summary.json"), "w") as f:
@@ -139,12 +180,8 @@ def main() -> None:
         f"{'wall s':>8} {'known s':>8}"
     )
     for seed in sorted(finals):
-        hit = hits.get(seed)
-        steps = f"{hit['env_steps']:,}" if hit else "not reached"
-        wall = f"{hit['wall_time']:.0f}" if hit else "-"
-        known = f"{hit['known_s']:.0f}" if hit else "-"
-        best = f"{bests[seed]['return']:,.1f} ({bests[seed]['env_steps']:,})"
-        print(f"{seed:>4} {finals[seed]:>13,.1f} {best:>22} {steps:>21} {wall:>8} {known:>8}")
+        print(table_row(str(seed), finals[seed], bests[seed], hits.get(seed)))
+    print(table_row("mean", sum(finals.values()) / len(finals), mean["best"], mean["reached"]))
     print(f"written to {run_dir}")
 
 
