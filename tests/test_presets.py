@@ -76,6 +76,20 @@ def test_time_to_return_reads_when_the_seeds_mean_reaches_the_target(tmp_path):
     assert mean_of_seeds(str(progress), -200)["reached"] is None
 
 
+def test_time_to_return_draws_the_return_against_wall_time_from_complete_evaluations(tmp_path):
+    from benchmarks.perf.time_to_return import evaluations, plot_against_wall_time
+
+    progress = tmp_path / "progress.csv"
+    progress.write_text(
+        "env_steps,wall_time,seed,eval_return_mean\n"
+        "0,5.0,0,1\n0,5.0,1,3\n1000,60.0,0,10\n1000,60.0,1,30\n2000,70.0,1,50\n"
+    )
+    assert evaluations(str(progress)) == [(0, 5.0, [1.0, 3.0]), (1000, 60.0, [10.0, 30.0])]
+    out = tmp_path / "curve_wall_time.png"
+    plot_against_wall_time(str(progress), str(out), target=20.0, title="t")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_the_cores_tables_are_keyed_by_the_configs_choices():
     """config.py's Literal types are the one list of each choice: the command line offers them,
     validation checks them, and the core's tables implement exactly them."""

@@ -16,8 +16,9 @@ agent had trained that far. With fused evaluation (the locomotion presets) that 
 up to a few chunks later: `known_s` is the wall time then, from system.csv. Presets: `fast`,
 `classic`, `classic-parallel` (sac_jax/presets.py), or the env's default (`--preset <env>`). Flags
 after `--` override fields as in train.py, e.g. `-- --batch-size 4096`.
-Writes the run under benchmarks/results/time_to_return/ (progress.csv, curve.png, config.json) and
-a JSON summary; prints a table last.
+Writes the run under benchmarks/results/time_to_return/ (progress.csv; curve.png, the return
+against env steps; curve_wall_time.png, against wall time with the target; config.json) and a JSON
+summary; prints a table last. `--replot RUN_DIR...` draws curve_wall_time.png again for runs made.
 """
 
 from __future__ import annotations
@@ -59,23 +60,26 @@ def first_reaching(progress_csv: str, target: float) -> dict[int, dict]:
     return hits
 
 
-def mean_of_seeds(progress_csv: str, target: float) -> dict:
-    """The seeds' mean at each evaluation that every seed has: the best of it (return, env steps,
-    wall time) and the first at or above target (None if none), with `known_s` as in
-    first_reaching. The issue's figure for "the preset reaches the target", beside the seeds'."""
-    by_steps: dict[int, list[tuple[float, float]]] = {}
+def evaluations(progress_csv: str) -> list[tuple[int, float, list[float]]]:
+    """(env steps, wall time, each seed's mean return) for every evaluation that all seeds have
+    written; a last row that only some seeds have written yet is left out."""
+    by_steps: dict[int, tuple[float, list[float]]] = {}
     with open(progress_csv, newline="") as f:
         for row in csv.DictReader(f):
-            entry = (float(row["eval_return_mean"]), float(row["wall_time"]))
-            by_steps.setdefault(int(row["env_steps"]), []).append(entry)
-    seeds = max(len(rows) for rows in by_steps.values())
+            wall, returns = by_steps.setdefault(int(row["env_steps"]), (float(row["wall_time"]), []))
+            returns.append(float(row["eval_return_mean"]))
+    seeds = max((len(returns) for _, returns in by_steps.values()), default=0)
+    return [(steps, wall, r) for steps, (wall, r) in sorted(by_steps.items()) if len(r) == seeds]
+
+
+def mean_of_seeds(progress_csv: str, target: float) -> dict:
+    """The seeds' mean at each evaluation: the best of it (return, env steps, wall time) and the
+    first at or above target (None if none), with `known_s` as in first_reaching. The figure for
+    "the preset reaches the target", beside the seeds'."""
     known = evaluations_known_at(progress_csv)
     best, reached = None, None
-    for steps in sorted(by_steps):
-        rows = by_steps[steps]
-        if len(rows) < seeds:
-            continue
-        mean, wall = sum(r for r, _ in rows) / seeds, rows[0][1]
+    for steps, wall, returns in evaluations(progress_csv):
+        mean = sum(returns) / len(returns)
         if best is None or mean > best["return"]:
             best = {"return": mean, "env_steps": steps, "wall_time": wall}
         if reached is None and mean >= target:
@@ -102,6 +106,43 @@ def best_returns(progress_csv: str) -> dict[int, dict]:
     return best
 
 
+def plot_against_wall_time(progress_csv: str, out_path: str, target: float, title: str) -> None:
+    """The seeds' mean return (min-max band) against the run's wall time at each evaluated row, set-up
+    and compile included, with the target as a line: the curve this benchmark is about, beside
+    curve.png's against env steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = evaluations(progress_csv)
+    wall, returns = [r[1] for r in rows], [r[2] for r in rows]
+    seeds = len(returns[0]) if returns else 0
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(wall, [sum(r) / seeds for r in returns], label=f"mean of {seeds} seeds")
+    ax.fill_between(wall, [min(r) for r in returns], [max(r) for r in returns], alpha=0.25)
+    ax.axhline(target, color="grey", linestyle="--", linewidth=1, label=f"target {target:,.0f}")
+    ax.set_xlabel("wall time, s (set-up and compile included)")
+    ax.set_ylabel("average evaluation return")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out_path, dpi=120)
+    plt.close(fig)
+
+
+def replot(run_dirs: list[str]) -> None:
+    """Draws curve_wall_time.png again for runs already made, from their progress.csv and summary."""
+    for run_dir in run_dirs:
+        with open(os.path.join(run_dir, "summary.json")) as f:
+            summary = json.load(f)
+        title = f"{summary['env']} / {summary['preset']} on {summary['device']}"
+        out = os.path.join(run_dir, "curve_wall_time.png")
+        plot_against_wall_time(os.path.join(run_dir, "progress.csv"), out, summary["target"], title)
+        print(f"wrote {out}")
+
+
 def table_row(label: str, final: float, best: dict, hit: dict | None) -> str:
     """One line of the printed table: a seed's figures, or the seeds' mean."""
     steps = f"{hit['env_steps']:,}" if hit else "not reached"
@@ -119,12 +160,20 @@ def main() -> None:
     parser.add_argument(
         "--preset", default="fast", help="a setting (fast, classic, classic-parallel) or an env's name"
     )
-    parser.add_argument("--target", type=float, required=True)
+    parser.add_argument(
+        "--replot", nargs="+", metavar="RUN_DIR", help="only draw curve_wall_time.png again for these runs"
+    )
+    parser.add_argument("--target", type=float)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--budget-s", type=float, default=600.0, help="wall-clock limit, compile included")
     parser.add_argument("--out", default=os.path.join(RESULTS, "time_to_return"))
     args, overrides = parser.parse_known_args()
     overrides = [a for a in overrides if a != "--"]
+    if args.replot:
+        replot(args.replot)
+        return
+    if args.target is None:
+        parser.error("--target is required: the return to time, e.g. --target 5000")
 
     config = presets.named(args.preset, args.env)
     config = dataclasses.replace(config, num_seeds=args.seeds)
@@ -172,6 +221,8 @@ def main() -> None:
     )
     with open(os.path.join(run_dir, "summary.json"), "w") as f:
         json.dump(summary, f, indent=2)
+    title = f"{args.env} / {args.preset} on {device}"
+    plot_against_wall_time(progress, os.path.join(run_dir, "curve_wall_time.png"), args.target, title)
     print(
         f"\n{args.env} / {args.preset} on {device}: target {args.target:,.0f}, budget {args.budget_s:.0f} s"
     )
