@@ -31,16 +31,20 @@ def test_the_mjx_locomotion_presets_fuse_evaluation_into_training_and_the_cheap_
         assert not presets.preset(env).fused_eval
 
 
+# Two seeds' evaluations at three points, as time_to_return.py reads them from progress.csv.
+TWO_SEEDS_PROGRESS = (
+    "env_steps,wall_time,seed,eval_return_mean\n"
+    "1000,10.0,0,-500\n1000,10.0,1,-200\n"
+    "2000,20.0,0,-250\n2000,20.0,1,-400\n"
+    "3000,30.0,0,-100\n3000,30.0,1,-350\n"
+)
+
+
 def test_time_to_return_reads_the_first_row_at_the_target(tmp_path):
     from benchmarks.perf.time_to_return import best_returns, final_returns, first_reaching
 
     progress = tmp_path / "progress.csv"
-    progress.write_text(
-        "env_steps,wall_time,seed,eval_return_mean\n"
-        "1000,10.0,0,-500\n1000,10.0,1,-200\n"
-        "2000,20.0,0,-250\n2000,20.0,1,-400\n"
-        "3000,30.0,0,-100\n3000,30.0,1,-350\n"
-    )
+    progress.write_text(TWO_SEEDS_PROGRESS)
     assert first_reaching(str(progress), -300) == {
         1: dict(env_steps=1000, wall_time=10.0, known_s=10.0),
         0: dict(env_steps=2000, wall_time=20.0, known_s=20.0),
@@ -60,13 +64,7 @@ def test_time_to_return_reads_when_the_seeds_mean_reaches_the_target(tmp_path):
 
     progress = tmp_path / "progress.csv"
     # Means -350, -325, -225; a last row that only one seed has written yet is left out.
-    progress.write_text(
-        "env_steps,wall_time,seed,eval_return_mean\n"
-        "1000,10.0,0,-500\n1000,10.0,1,-200\n"
-        "2000,20.0,0,-250\n2000,20.0,1,-400\n"
-        "3000,30.0,0,-100\n3000,30.0,1,-350\n"
-        "4000,40.0,0,900\n"
-    )
+    progress.write_text(TWO_SEEDS_PROGRESS + "4000,40.0,0,900\n")
     (tmp_path / "system.csv").write_text("env_steps,wall_time\n1000,31.5\n2000,42.0\n3000,50.0\n")
     assert mean_of_seeds(str(progress), -300) == dict(
         best={"return": -225.0, "env_steps": 3000, "wall_time": 30.0},
