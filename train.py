@@ -16,8 +16,6 @@ training diverges (non-finite values); 130 when a second Ctrl-C stops it at once
 
 from __future__ import annotations
 
-import contextlib
-import io
 import sys
 import time
 
@@ -26,52 +24,6 @@ def _fail(message: str, status: int = 2) -> None:
     from sac_jax.cli import fail
 
     fail(message, status)
-
-
-def _one_line(tyro_output: str) -> str:
-    """The message of tyro's boxed parse error, on one line ('Perhaps you meant' folded in); a
-    value outside a flag's choices worded as validation words it."""
-    choice = _unknown_choice(tyro_output)
-    if choice:
-        return choice
-    lines = [line.strip(" │╭╮╰╯") for line in tyro_output.splitlines()]
-    lines = [line for line in lines if line.strip("─-")]
-    message = lines[1] if len(lines) > 1 else (lines[0] if lines else "invalid command line")
-    if "Perhaps you meant:" in lines:
-        guess = lines[lines.index("Perhaps you meant:") + 1].split()[0]
-        message += f"; did you mean {guess}?"
-    return f"{message} (see python train.py --help)"
-
-
-def _unknown_choice(tyro_output: str) -> str | None:
-    import re
-
-    from sac_jax.config import choice_flags, unknown_choice
-
-    text = " ".join(line.strip(" │╭╮╰╯") for line in tyro_output.splitlines())
-    match = re.search(r"invalid choice '([^']*)' for argument '--([\w-]+)'", text)
-    kind = choice_flags().get(match.group(2)) if match else None
-    return unknown_choice(match.group(2), match.group(1), kind) if kind else None
-
-
-def _parse_config(argv: list[str], default):
-    import tyro
-
-    from sac_jax.config import TrainConfig
-
-    if any(arg in ("-h", "--help") for arg in argv):
-        return tyro.cli(
-            TrainConfig, default=default, args=argv, config=(tyro.conf.OmitArgPrefixes,), description=__doc__
-        )
-    captured = io.StringIO()
-    try:
-        with contextlib.redirect_stderr(captured), contextlib.redirect_stdout(captured):
-            return tyro.cli(TrainConfig, default=default, args=argv, config=(tyro.conf.OmitArgPrefixes,))
-    except SystemExit as e:
-        if e.code in (0, None):
-            sys.stdout.write(captured.getvalue())
-            raise
-        _fail(_one_line(captured.getvalue()))
 
 
 def _without(flag: str, argv: list[str]) -> list[str]:
@@ -160,6 +112,7 @@ def main(argv: list[str] | None = None) -> None:
     from sac_jax.run import compile_cache
 
     compile_cache.enable(defer_warning=True)  # said before compiling, not before a refusal
+    from sac_jax.cli import train_config
     from sac_jax.presets import SETTINGS, named
     from sac_jax.validation import ConfigError
 
@@ -172,7 +125,9 @@ def main(argv: list[str] | None = None) -> None:
             result = run.resume(run_dir, total_steps, devices=devices, stop_by=stop_by)
         else:
             default = named(known.preset or known.env, known.env)
-            result = run.start(_parse_config(_without("--preset", argv), default), stop_by=stop_by)
+            result = run.start(
+                train_config(_without("--preset", argv), default, "python train.py", __doc__), stop_by=stop_by
+            )
     except ConfigError as e:
         _fail(str(e))
     except run.DivergedError as e:

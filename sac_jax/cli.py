@@ -7,7 +7,9 @@ same single line."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import difflib
+import io
 import os
 import re
 import sys
@@ -97,3 +99,49 @@ def check_output_file(flag: str, path: str, make_dirs: bool = False) -> None:
         raise ConfigError(f"{flag} {path}: {directory} is a file, not a directory; choose another path")
     if not os.access(directory, os.W_OK | os.X_OK):
         raise ConfigError(f"{flag} {path}: {directory} is not writable; choose another path")
+
+
+def train_config(argv: list[str], default, prog: str, description: str | None = None):
+    """The TrainConfig that `argv` (train.py's flags, each overriding one field) makes of `default`.
+    `--help` prints tyro's help and exits 0; a flag or value tyro refuses fails on one line, its
+    boxed message folded ('Perhaps you meant' included), naming `prog --help`."""
+    import tyro
+
+    from sac_jax.config import TrainConfig
+
+    options = dict(default=default, args=argv, config=(tyro.conf.OmitArgPrefixes,))
+    if any(arg in ("-h", "--help") for arg in argv):
+        return tyro.cli(TrainConfig, description=description, **options)
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured), contextlib.redirect_stdout(captured):
+            return tyro.cli(TrainConfig, **options)
+    except SystemExit as e:
+        if e.code in (0, None):
+            sys.stdout.write(captured.getvalue())
+            raise
+        fail(_tyro_one_line(captured.getvalue(), prog))
+
+
+def _tyro_one_line(tyro_output: str, prog: str) -> str:
+    """The message of tyro's boxed parse error, on one line; a value outside a flag's choices
+    worded as validation words it."""
+    choice = _unknown_choice(tyro_output)
+    if choice:
+        return choice
+    lines = [line.strip(" │╭╮╰╯") for line in tyro_output.splitlines()]
+    lines = [line for line in lines if line.strip("─-")]
+    message = lines[1] if len(lines) > 1 else (lines[0] if lines else "invalid command line")
+    if "Perhaps you meant:" in lines:
+        guess = lines[lines.index("Perhaps you meant:") + 1].split()[0]
+        message += f"; did you mean {guess}?"
+    return f"{message} (see {prog} --help)"
+
+
+def _unknown_choice(tyro_output: str) -> str | None:
+    from sac_jax.config import choice_flags, unknown_choice
+
+    text = " ".join(line.strip(" │╭╮╰╯") for line in tyro_output.splitlines())
+    match = re.search(r"invalid choice '([^']*)' for argument '--([\w-]+)'", text)
+    kind = choice_flags().get(match.group(2)) if match else None
+    return unknown_choice(match.group(2), match.group(1), kind) if kind else None

@@ -27,14 +27,18 @@ import argparse
 import csv
 import dataclasses
 import json
+import math
 import os
 import time
 
 import jax
 from rich.console import Console
 
+import envs
 from benchmarks.common import RESULTS, command_line, commit, device_name, host_cpu
 from sac_jax import presets, run
+from sac_jax.cli import Parser, UsageError, fail, train_config
+from sac_jax.errors import ConfigError
 
 
 def evaluations_known_at(progress_csv: str) -> dict[int, float]:
@@ -135,6 +139,10 @@ def plot_against_wall_time(progress_csv: str, out_path: str, target: float, titl
 def replot(run_dirs: list[str]) -> None:
     """Draws curve_wall_time.png again for runs already made, from their progress.csv and summary."""
     for run_dir in run_dirs:
+        for name in ("summary.json", "progress.csv"):
+            if not os.path.isfile(os.path.join(run_dir, name)):
+                fail(f"--replot {run_dir}: no {name} there; pass a directory that time_to_return.py wrote")
+    for run_dir in run_dirs:
         with open(os.path.join(run_dir, "summary.json")) as f:
             summary = json.load(f)
         title = f"{summary['env']} / {summary['preset']} on {summary['device']}"
@@ -152,10 +160,27 @@ def table_row(label: str, final: float, best: dict, hit: dict | None) -> str:
     return f"{label:>4} {final:>13,.1f} {best_at:>22} {steps:>21} {wall:>8} {known:>8}"
 
 
+def checked(args: argparse.Namespace) -> None:
+    """Refuses, on one line and before anything compiles or is written, what would not run."""
+    if args.target is None:
+        fail("--target is missing: pass the return to time, e.g. --target 5000")
+    if not math.isfinite(args.target):
+        fail(f"--target {args.target} is not a return; pass a finite number, e.g. --target 5000")
+    if args.seeds < 1:
+        fail(f"--seeds {args.seeds} trains nothing; pass at least 1")
+    if not args.budget_s > 0:
+        fail(f"--budget-s {args.budget_s} leaves no time to train; pass a positive number of seconds")
+    try:
+        envs.check_name(args.env)
+    except envs.UnknownEnvError as e:
+        fail(f"--env: {e}")
+    if args.preset not in presets.SETTINGS and args.preset not in envs.names():
+        settings = ", ".join(presets.SETTINGS)
+        fail(f"--preset {args.preset!r} is unknown; use a setting ({settings}) or an env's name")
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    parser = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="ant")
     parser.add_argument(
         "--preset", default="fast", help="a setting (fast, classic, classic-parallel) or an env's name"
@@ -167,22 +192,20 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--budget-s", type=float, default=600.0, help="wall-clock limit, compile included")
     parser.add_argument("--out", default=os.path.join(RESULTS, "time_to_return"))
-    args, overrides = parser.parse_known_args()
+    try:
+        args, overrides = parser.parse_known_args()
+    except UsageError as e:
+        fail(str(e))
     overrides = [a for a in overrides if a != "--"]
     if args.replot:
         replot(args.replot)
         return
-    if args.target is None:
-        parser.error("--target is required: the return to time, e.g. --target 5000")
+    checked(args)
 
     config = presets.named(args.preset, args.env)
     config = dataclasses.replace(config, num_seeds=args.seeds)
     if overrides:
-        import tyro
-
-        from sac_jax.config import TrainConfig
-
-        config = tyro.cli(TrainConfig, default=config, args=overrides, config=(tyro.conf.OmitArgPrefixes,))
+        config = train_config(overrides, config, "python benchmarks/perf/time_to_return.py")
     device = device_name()
     stamp = time.strftime("%Y%m%d-%H%M%S")
     # The process id keeps apart runs started in the same second (gpu_runs.sh's fast stage starts
@@ -191,9 +214,12 @@ def main() -> None:
     run_dir = os.path.join(args.out, name)
     config = dataclasses.replace(config, output_dir=run_dir)
     started = time.perf_counter()
-    result = run.start(
-        config, console=Console(stderr=True), stop_by=started + args.budget_s, checkpoints=False
-    )
+    try:
+        result = run.start(
+            config, console=Console(stderr=True), stop_by=started + args.budget_s, checkpoints=False
+        )
+    except ConfigError as e:
+        fail(str(e))
     progress = os.path.join(run_dir, "progress.csv")
     hits, finals, bests, mean = (
         first_reaching(progress, args.target),

@@ -59,7 +59,7 @@ from rich.console import Console
 import envs
 from benchmarks.common import RESULTS, commit, device_name
 from sac_jax import presets, run
-from sac_jax.cli import fail
+from sac_jax.cli import fail, train_config
 from sac_jax.config import TrainConfig, to_dict
 from sac_jax.run import compile_cache
 from sac_jax.run.plotting import plot_curves, read_curve
@@ -365,9 +365,7 @@ def main() -> None:
         )
     base = presets.named(args.base, args.env)
     if extra:
-        import tyro
-
-        base = tyro.cli(TrainConfig, default=base, args=extra, config=(tyro.conf.OmitArgPrefixes,))
+        base = train_config(extra, base, "python benchmarks/studies/ablations.py")
     common = dict(
         total_steps=args.steps,
         num_seeds=args.seeds,
