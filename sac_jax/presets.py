@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 
 from sac_jax.config import SACConfig, TrainConfig
+from sac_jax.errors import ConfigError
 
 _LOCOMOTION = dict(
     num_envs=128,
@@ -153,7 +154,14 @@ SETTINGS: dict[str, dict] = {
 
 def named(setting: str, env: str) -> TrainConfig:
     """`preset(env)` with a setting preset (a key of SETTINGS) applied, or `preset(setting)` if
-    `setting` is an environment's name."""
+    `setting` is an environment's name; ConfigError for anything else, which would otherwise train
+    on TrainConfig's defaults under a name nobody chose."""
+    if setting not in SETTINGS and setting != env:
+        import envs
+
+        if setting not in envs.names():
+            settings = ", ".join(SETTINGS)
+            raise ConfigError(f"{setting!r} is unknown; use a setting ({settings}) or an env's name")
     if setting not in SETTINGS:
         config = preset(setting)
         return config if setting == env else dataclasses.replace(config, env=env)

@@ -174,9 +174,6 @@ def checked(args: argparse.Namespace) -> None:
         envs.check_name(args.env)
     except envs.UnknownEnvError as e:
         fail(f"--env: {e}")
-    if args.preset not in presets.SETTINGS and args.preset not in envs.names():
-        settings = ", ".join(presets.SETTINGS)
-        fail(f"--preset {args.preset!r} is unknown; use a setting ({settings}) or an env's name")
 
 
 def main() -> None:
@@ -202,7 +199,10 @@ def main() -> None:
         return
     checked(args)
 
-    config = presets.named(args.preset, args.env)
+    try:
+        config = presets.named(args.preset, args.env)
+    except ConfigError as e:
+        fail(f"--preset {e}")
     config = dataclasses.replace(config, num_seeds=args.seeds)
     if overrides:
         config = train_config(overrides, config, "python benchmarks/perf/time_to_return.py")

@@ -56,7 +56,6 @@ import time
 import numpy as np
 from rich.console import Console
 
-import envs
 from benchmarks.common import RESULTS, commit, device_name
 from sac_jax import presets, run
 from sac_jax.cli import fail, train_config
@@ -359,11 +358,10 @@ def main() -> None:
         print(markdown_table(rows))
         return
 
-    if args.base not in presets.SETTINGS and args.base not in envs.names():
-        fail(
-            f"--base {args.base!r} is unknown; use a setting ({', '.join(presets.SETTINGS)}) or an env's name"
-        )
-    base = presets.named(args.base, args.env)
+    try:
+        base = presets.named(args.base, args.env)
+    except ConfigError as e:
+        fail(f"--base {e}")
     if extra:
         base = train_config(extra, base, "python benchmarks/studies/ablations.py")
     common = dict(
