@@ -154,14 +154,12 @@ SETTINGS: dict[str, dict] = {
 
 def named(setting: str, env: str) -> TrainConfig:
     """`preset(env)` with a setting preset (a key of SETTINGS) applied, or `preset(setting)` if
-    `setting` is an environment's name; ConfigError for anything else, which would otherwise train
-    on TrainConfig's defaults under a name nobody chose."""
-    if setting not in SETTINGS and setting != env:
-        import envs
-
-        if setting not in envs.names():
-            settings = ", ".join(SETTINGS)
-            raise ConfigError(f"{setting!r} is unknown; use a setting ({settings}) or an env's name")
+    `setting` is `env` or another environment with a preset of its own; ConfigError for anything
+    else, which would otherwise train on TrainConfig's defaults under a name nobody chose. (The
+    registry's names are not consulted: this module sits below the environments.)"""
+    if setting not in SETTINGS and setting != env and setting not in _PRESETS:
+        settings = ", ".join(SETTINGS)
+        raise ConfigError(f"{setting!r} is unknown; use a setting ({settings}) or an env's name")
     if setting not in SETTINGS:
         config = preset(setting)
         return config if setting == env else dataclasses.replace(config, env=env)

@@ -1,6 +1,11 @@
 """Presets: each environment's default, and the 'classic' and 'fast' settings on top of it."""
 
+import dataclasses
+
+import pytest
+
 from sac_jax import presets
+from sac_jax.errors import ConfigError
 from sac_jax.validation import validate
 
 
@@ -22,6 +27,15 @@ def test_settings_apply_on_top_of_the_environment_preset():
     assert presets.named("pendulum", "pendulum") == presets.preset("pendulum")
     for config in (classic, fast, parallel, presets.named("classic", "pendulum")):
         validate(config)
+
+
+def test_a_name_that_is_neither_a_setting_nor_an_environment_is_refused():
+    with pytest.raises(ConfigError, match="'bogus' is unknown; use a setting"):
+        presets.named("bogus", "ant")
+    # Another environment's preset moves to this env; an env without a preset of its own has
+    # TrainConfig's defaults.
+    assert presets.named("hopper", "ant") == dataclasses.replace(presets.preset("hopper"), env="ant")
+    assert presets.named("probe-constant", "probe-constant").env == "probe-constant"
 
 
 def test_the_mjx_locomotion_presets_fuse_evaluation_into_training_and_the_cheap_tasks_do_not():
