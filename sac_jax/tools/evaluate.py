@@ -115,6 +115,8 @@ def main(argv: list[str] | None = None) -> None:
             value = getattr(args, name)
             if value is not None and value <= 0:
                 raise ConfigError(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
+        if args.seed < 0:  # Gymnasium refuses a negative reset seed, after the policy has loaded
+            raise ConfigError(f"--seed must be an integer >= 0, got {args.seed}")
         _check_task(args)
         from sac_jax.tools.policy import load_policy
 
