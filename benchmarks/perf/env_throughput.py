@@ -219,18 +219,25 @@ def main() -> None:
     )
     parser.add_argument("--out", default=os.path.join(RESULTS))
     args = parser.parse_args()
-    if args.compile_threads < 1:
-        parser.error(f"--compile-threads is {args.compile_threads}; give 1 or more")
+    for flag, value in (("--compile-threads", args.compile_threads), ("--steps", args.steps)):
+        if value < 1:
+            parser.error(f"{flag} is {value}; give 1 or more")
+    if not args.batches or min(args.batches) < 1:
+        parser.error(f"--batches {' '.join(map(str, args.batches))}: give one or more positive sizes")
+    for physics in args.physics:
+        for task in args.tasks:
+            try:
+                envs.check_name(task)
+                envs.check_physics(task, physics)
+            except envs.UnknownEnvError as e:
+                parser.error(str(e))
+    malformed = [item for item in args.option if "=" not in item]
+    if malformed:
+        parser.error(f"--option {malformed[0]!r} is not NAME=VALUE, e.g. iterations=10")
     options = dict(item.split("=", 1) for item in args.option)
     device = getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform)
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, f"env_throughput-{device.replace(' ', '_')}.json")
-    for physics in args.physics:
-        for task in args.tasks:
-            try:
-                envs.check_physics(task, physics)
-            except envs.UnknownEnvError as e:
-                parser.error(str(e))
     plan = [(t, b, r, p) for t in args.tasks for b in args.batches for r in args.resets for p in args.physics]
     rows = []
     with ThreadPoolExecutor(args.compile_threads) as pool:

@@ -27,7 +27,7 @@ import jax
 
 import envs
 from benchmarks.common import RESULTS, commit, device_name, write_rows
-from sac_jax.config import SACConfig, TrainConfig
+from sac_jax.config import MatmulPrecision, SACConfig, TrainConfig, choices
 from sac_jax.core.agent import make_agent
 from sac_jax.core.replay import random_transitions
 from sac_jax.loop.trainer import make_trainer, seed_keys
@@ -159,6 +159,7 @@ def main() -> None:
         "--precisions",
         nargs="*",
         default=[],
+        choices=choices(MatmulPrecision),
         help="also time our loop with the networks' matmuls at these precisions (e.g. tensorfloat32)",
     )
     parser.add_argument("--seeds", type=int, nargs="*", default=[], help="also time these seed counts")
@@ -168,6 +169,17 @@ def main() -> None:
     )
     parser.add_argument("--out", default=os.path.join(RESULTS))
     args = parser.parse_args()
+    # Refused before anything compiles: the first row alone takes minutes on a GPU.
+    for flag in ("chunks", "chunk_steps", "brax_steps", "brax_evals"):
+        if getattr(args, flag) < 1:
+            parser.error(f"--{flag.replace('_', '-')} is {getattr(args, flag)}; give 1 or more")
+    if any(n < 1 for n in args.seeds):
+        parser.error(f"--seeds {' '.join(map(str, args.seeds))}: every seed count is 1 or more")
+    for name in filter(None, (args.env, args.guard_env)):
+        try:
+            envs.check_name(name)
+        except envs.UnknownEnvError as e:
+            parser.error(str(e))
 
     setting = dict(BRAX_SETTING, chunk_steps=args.chunk_steps)
     update_kwargs = {}

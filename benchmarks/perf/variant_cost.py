@@ -44,7 +44,12 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=1000)
     parser.add_argument("--out", default=os.path.join(RESULTS))
     args = parser.parse_args()
-    envs.check_name(args.env)
+    try:
+        envs.check_name(args.env)
+    except envs.UnknownEnvError as e:
+        parser.error(f"--env: {e}")
+    if args.updates < 1:
+        parser.error(f"--updates is {args.updates}; give 1 or more")
     base = presets.named(args.base, args.env)
     env = envs.make(args.env)
     obs_size = env.observation_size + (1 if base.time_feature else 0)
