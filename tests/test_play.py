@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import ctypes.util
 import json
 import os
@@ -106,6 +107,26 @@ def test_plot_compares_runs_in_png_and_svg(trained, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         plot.main([str(trained), "--output", str(output)])  # exists: kept
     assert exit_info.value.code == 2 and "already exists" in capsys.readouterr().err
+
+
+def test_plot_against_wall_time_with_a_target_line(trained, tmp_path, capsys):
+    output = tmp_path / "wall"
+    plot.main([str(trained), "--x", "wall_time", "--target", "-200", "--output", str(output)])
+    with open(trained / "progress.csv", newline="") as f:
+        last_wall = float(list(csv.DictReader(f))[-1]["wall_time"])
+    out = capsys.readouterr().out
+    assert "final return" in out and f"at {last_wall:,.1f} s" in out, out
+    text = output.with_suffix(".svg").read_text()
+    assert "wall time, s" in text and "target -200" in text
+    for argv, fragment in [
+        (["--x", "time"], "invalid choice: 'time'"),
+        (["--target", "inf"], "--target inf is not a return"),
+    ]:
+        with pytest.raises(SystemExit) as exit_info:
+            plot.main([str(trained), *argv, "--output", str(tmp_path / "bad")])
+        err = capsys.readouterr().err.strip()
+        assert exit_info.value.code == 2 and len(err.splitlines()) == 1 and fragment in err, err
+    assert not list(tmp_path.glob("bad*"))
 
 
 def test_play_without_a_working_opengl_backend_says_so_on_one_line(tmp_path):

@@ -53,10 +53,28 @@ def test_the_wall_time_curve_is_drawn_from_evaluations_every_seed_has(tmp_path):
         "env_steps,wall_time,seed,eval_return_mean\n"
         "0,5.0,0,1\n0,5.0,1,3\n1000,60.0,0,10\n1000,60.0,1,30\n2000,70.0,1,50\n"
     )
-    assert time_to_return.evaluations(str(progress)) == [(0, 5.0, [1.0, 3.0]), (1000, 60.0, [10.0, 30.0])]
     out = tmp_path / "curve_wall_time.png"
-    time_to_return.plot_against_wall_time(str(progress), str(out), target=20.0, title="t")
+    (series,) = time_to_return.plot_against_wall_time(str(progress), str(out), target=20.0, title="t")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert series["label"] == "mean of 2 seeds"
+    assert series["steps"].tolist() == [5.0, 60.0]  # the x axis: wall time, not env steps
+    assert series["mean"].tolist() == [2.0, 20.0]
+    assert (series["min"].tolist(), series["max"].tolist()) == ([1.0, 10.0], [3.0, 30.0])
+
+
+def test_replot_of_a_damaged_progress_csv_is_one_line_exit_2(tmp_path, monkeypatch, capsys):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "summary.json").write_text('{"env": "ant", "preset": "fast", "device": "cpu", "target": 5}')
+    (run_dir / "progress.csv").write_text("env_steps,wall_time,seed,eval_return_mean\n1000,soon,0,1\n")
+    monkeypatch.setattr("sys.argv", ["time_to_return.py", "--replot", str(run_dir)])
+    with pytest.raises(SystemExit) as exit_:
+        time_to_return.main()
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2
+    assert err.startswith("error: --replot: ") and err.count("\n") == 1, err
+    assert "line 2" in err and "wall_time 'soon'" in err, err
+    assert sorted(os.listdir(run_dir)) == ["progress.csv", "summary.json"]
 
 
 @pytest.mark.parametrize(

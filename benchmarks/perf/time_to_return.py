@@ -39,6 +39,7 @@ from benchmarks.common import RESULTS, command_line, commit, device_name, host_c
 from sac_jax import presets, run
 from sac_jax.cli import Parser, UsageError, fail, train_config
 from sac_jax.errors import ConfigError
+from sac_jax.run.plotting import CurveError, plot_curves, read_curve
 
 
 def evaluations_known_at(progress_csv: str) -> dict[int, float]:
@@ -64,30 +65,20 @@ def first_reaching(progress_csv: str, target: float) -> dict[int, dict]:
     return hits
 
 
-def evaluations(progress_csv: str) -> list[tuple[int, float, list[float]]]:
-    """(env steps, wall time, each seed's mean return) for every evaluation that all seeds have
-    written; a last row that only some seeds have written yet is left out."""
-    by_steps: dict[int, tuple[float, list[float]]] = {}
-    with open(progress_csv, newline="") as f:
-        for row in csv.DictReader(f):
-            wall, returns = by_steps.setdefault(int(row["env_steps"]), (float(row["wall_time"]), []))
-            returns.append(float(row["eval_return_mean"]))
-    seeds = max((len(returns) for _, returns in by_steps.values()), default=0)
-    return [(steps, wall, r) for steps, (wall, r) in sorted(by_steps.items()) if len(r) == seeds]
-
-
 def mean_of_seeds(progress_csv: str, target: float) -> dict:
     """The seeds' mean at each evaluation: the best of it (return, env steps, wall time) and the
     first at or above target (None if none), with `known_s` as in first_reaching. The figure for
     "the preset reaches the target", beside the seeds'."""
     known = evaluations_known_at(progress_csv)
+    steps, returns = read_curve(progress_csv)
+    walls, _ = read_curve(progress_csv, x="wall_time")
+    means = returns.mean(axis=0).tolist() if returns.size else []
     best, reached = None, None
-    for steps, wall, returns in evaluations(progress_csv):
-        mean = sum(returns) / len(returns)
+    for at, wall, mean in zip(steps.tolist(), walls.tolist(), means, strict=True):
         if best is None or mean > best["return"]:
-            best = {"return": mean, "env_steps": steps, "wall_time": wall}
+            best = {"return": mean, "env_steps": at, "wall_time": wall}
         if reached is None and mean >= target:
-            reached = dict(env_steps=steps, wall_time=wall, known_s=known.get(steps, wall))
+            reached = dict(env_steps=at, wall_time=wall, known_s=known.get(at, wall))
     return dict(best=best, reached=reached)
 
 
@@ -110,30 +101,12 @@ def best_returns(progress_csv: str) -> dict[int, dict]:
     return best
 
 
-def plot_against_wall_time(progress_csv: str, out_path: str, target: float, title: str) -> None:
-    """The seeds' mean return (min-max band) against the run's wall time at each evaluated row, set-up
-    and compile included, with the target as a line: the curve this benchmark is about, beside
-    curve.png's against env steps."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = evaluations(progress_csv)
-    wall, returns = [r[1] for r in rows], [r[2] for r in rows]
-    seeds = len(returns[0]) if returns else 0
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(wall, [sum(r) / seeds for r in returns], label=f"mean of {seeds} seeds")
-    ax.fill_between(wall, [min(r) for r in returns], [max(r) for r in returns], alpha=0.25)
-    ax.axhline(target, color="grey", linestyle="--", linewidth=1, label=f"target {target:,.0f}")
-    ax.set_xlabel("wall time, s (set-up and compile included)")
-    ax.set_ylabel("average evaluation return")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out_path, dpi=120)
-    plt.close(fig)
+def plot_against_wall_time(progress_csv: str, out_path: str, target: float, title: str) -> list[dict]:
+    """The seeds' mean return (min-max band) against the run's wall time, with the target as a line:
+    the curve this benchmark is about, beside curve.png's against env steps. Returns the series."""
+    seeds = len(read_curve(progress_csv)[1])
+    label = f"mean of {seeds} seeds"
+    return plot_curves([(label, progress_csv)], out_path, title, x="wall_time", target=target)
 
 
 def replot(run_dirs: list[str]) -> None:
@@ -147,7 +120,10 @@ def replot(run_dirs: list[str]) -> None:
             summary = json.load(f)
         title = f"{summary['env']} / {summary['preset']} on {summary['device']}"
         out = os.path.join(run_dir, "curve_wall_time.png")
-        plot_against_wall_time(os.path.join(run_dir, "progress.csv"), out, summary["target"], title)
+        try:
+            plot_against_wall_time(os.path.join(run_dir, "progress.csv"), out, summary["target"], title)
+        except CurveError as e:
+            fail(f"--replot: {e}")
         print(f"wrote {out}")
 
 
