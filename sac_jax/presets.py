@@ -130,8 +130,9 @@ SETTINGS: dict[str, dict] = {
     # Massively parallel collection with large batches, in the spirit of FastSAC/FastTD3: 1,024
     # environments, 8 updates of 4,096 transitions per batched step (each transition is sampled 32
     # times on average), wider LayerNorm critics and observation normalisation. On one H200 its 3
-    # seeds' mean reaches 10,000 on HalfCheetah in 555 s and 3,911 on Ant in 600 s, compile included
-    # (benchmarks/RESULTS.md, "Time to a return"); its tuning for Ant goes on in benchmarks/NOTES.md.
+    # seeds' mean reaches 10,000 on HalfCheetah in 555 s and 3,543 on Ant in 470 s (3,911 in 600 s
+    # with TF32 networks), compile included (benchmarks/RESULTS.md, "Time to a return"); its tuning
+    # for Ant goes on in benchmarks/NOTES.md.
     "fast": dict(
         num_envs=1024,
         updates_per_step=8,
