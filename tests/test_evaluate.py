@@ -9,10 +9,12 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import run_helpers as runs
 from run_helpers import snapshot
 
+from sac_jax import export_policy
 from sac_jax.tools import evaluate
 
 EPISODES = 4  # the same count everywhere: the MJX loop compiles once per count
@@ -74,6 +76,39 @@ def test_evaluate_with_a_short_time_limit_truncates(inverted_pendulum_run, tmp_p
     for engine in ("gymnasium", "mjx"):
         check_episodes(report[engine], 3)
         assert report[engine]["length_max"] == 3  # the pole takes longer than 3 steps to fall
+
+
+def test_evaluate_an_exported_policy_file_with_numpy(inverted_pendulum_run, tmp_path, capsys):
+    run_dir = str(inverted_pendulum_run)
+    policy = export_policy(run_dir, str(tmp_path / "exported" / "policy.npz"))
+    _, from_run = run_evaluate(
+        [run_dir, "--episodes", str(EPISODES), "--json", str(tmp_path / "r.json")], capsys
+    )
+    out, report = run_evaluate([policy, "--episodes", str(EPISODES)], capsys)
+    assert "inverted_pendulum: policy of seed 0 at 1,000 env steps" in out
+    assert report["policy_file"] == policy and "run_dir" not in report
+    assert report["checkpoint_env_steps"] == 1000 and report["gymnasium_id"] == "InvertedPendulum-v5"
+    assert os.path.exists(tmp_path / "exported" / "evaluations" / "policy.json")
+    for engine in ("gymnasium", "mjx"):
+        check_episodes(report[engine], 1000)
+        # NumPy's float32 forward pass against the jitted one: the same policy, the same resets
+        ours, theirs = report[engine], from_run[engine]
+        combined = ((ours["length_se"] or 0) ** 2 + (theirs["length_se"] or 0) ** 2) ** 0.5
+        assert abs(ours["length_mean"] - theirs["length_mean"]) <= 4 * combined + 1, (ours, theirs)
+    not_a_policy = tmp_path / "other.npz"
+    np.savez(not_a_policy, a=np.zeros(3))
+    cases = [
+        ([policy, "--checkpoint", "1000"], "--checkpoint picks from a run directory"),
+        ([policy, "--seed-index", "0"], "--seed-index picks from a run directory"),
+        ([str(tmp_path / "missing.npz")], "cannot be read as a policy (No such file or directory)"),
+        ([str(not_a_policy)], "cannot be read as a policy"),
+    ]
+    for argv, fragment in cases:
+        with pytest.raises(SystemExit) as exit_info:
+            evaluate.main(argv)
+        err = capsys.readouterr().err.strip()
+        assert exit_info.value.code == 2 and len(err.splitlines()) == 1 and fragment in err, err
+    assert sorted(os.listdir(tmp_path / "exported" / "evaluations")) == ["policy.json"]
 
 
 @pytest.mark.slow  # trains the short run: 1 to 4 minutes on a shared 2-core CPU

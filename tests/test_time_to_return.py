@@ -1,10 +1,13 @@
 """benchmarks/perf/time_to_return.py: what it reads from a run's rows, and the input it refuses."""
 
+import json
 import os
 
+import numpy as np
 import pytest
 
 from benchmarks.perf import time_to_return
+from sac_jax.tools.numpy_policy import NumpyPolicy
 
 # Two seeds' evaluations at three points, as time_to_return.py reads them from progress.csv.
 TWO_SEEDS_PROGRESS = (
@@ -75,6 +78,27 @@ def test_replot_of_a_damaged_progress_csv_is_one_line_exit_2(tmp_path, monkeypat
     assert err.startswith("error: --replot: ") and err.count("\n") == 1, err
     assert "line 2" in err and "wall_time 'soon'" in err, err
     assert sorted(os.listdir(run_dir)) == ["progress.csv", "summary.json"]
+
+
+def test_a_short_run_writes_its_summary_curves_and_each_seeds_policy(tmp_path, monkeypatch, capsys):
+    argv = ["--env", "pendulum", "--preset", "pendulum", "--target", "-300", "--seeds", "2"]
+    argv += ["--out", str(tmp_path), "--", "--total-steps", "2000"]
+    monkeypatch.setattr("sys.argv", ["time_to_return.py", *argv])
+    time_to_return.main()
+    assert "mean" in capsys.readouterr().out
+    (run_dir,) = tmp_path.iterdir()
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["policies"] == ["policies/seed-0.npz", "policies/seed-1.npz"]
+    for name in ("curve.png", "curve_wall_time.png", "progress.csv", "config.json"):
+        assert (run_dir / name).is_file(), name
+    actions = []
+    for seed, name in enumerate(summary["policies"]):
+        policy = NumpyPolicy(str(run_dir / name))
+        assert str(policy.params["env"]) == "pendulum" and int(policy.params["seed"]) == seed
+        assert int(policy.params["env_steps"]) == summary["env_steps_done"]
+        actions.append(policy(np.array([1.0, 0.0, 0.5], np.float32)))
+        assert actions[-1].shape == (1,) and abs(float(actions[-1][0])) <= 2.0  # Pendulum's torque limit
+    assert actions[0] != actions[1]  # each seed's own agent
 
 
 @pytest.mark.parametrize(

@@ -17,8 +17,10 @@ up to a few chunks later: `known_s` is the wall time then, from system.csv. Pres
 `classic`, `classic-parallel` (sac_jax/presets.py), or the env's default (`--preset <env>`). Flags
 after `--` override fields as in train.py, e.g. `-- --batch-size 4096`.
 Writes the run under benchmarks/results/time_to_return/ (progress.csv; curve.png, the return
-against env steps; curve_wall_time.png, against wall time with the target; config.json) and a JSON
-summary; prints a table last. `--replot RUN_DIR...` draws curve_wall_time.png again for runs made.
+against env steps; curve_wall_time.png, against wall time with the target; config.json; each
+seed's final policy as policies/seed-S.npz, which `python -m sac_jax.tools.evaluate` runs on
+Gymnasium's task and NumPy alone runs anywhere) and a JSON summary; prints a table last.
+`--replot RUN_DIR...` draws curve_wall_time.png again for runs made.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from sac_jax import presets, run
 from sac_jax.cli import Parser, UsageError, fail, train_config
 from sac_jax.errors import ConfigError
 from sac_jax.run.plotting import CurveError, plot_curves, read_curve
+from sac_jax.tools.export import write_policy
 
 
 def evaluations_known_at(progress_csv: str) -> dict[int, float]:
@@ -127,6 +130,18 @@ def replot(run_dirs: list[str]) -> None:
         print(f"wrote {out}")
 
 
+def write_policies(run_dir: str, config, carry, env_steps: int) -> list[str]:
+    """Each seed's policy in the final carry as policies/seed-S.npz (sac_jax.tools.export's format):
+    the run writes no checkpoint, and this is what is left to evaluate or play it with."""
+    states = jax.device_get(carry.sac)
+    paths = []
+    for index, seed in enumerate(config.agent_seeds()):
+        state = jax.tree.map(lambda x, i=index: x[i], states)
+        path = os.path.join(run_dir, "policies", f"seed-{seed}.npz")
+        paths.append(write_policy(path, state, config, env_steps, seed))
+    return paths
+
+
 def table_row(label: str, final: float, best: dict, hit: dict | None) -> str:
     """One line of the printed table: a seed's figures, or the seeds' mean."""
     steps = f"{hit['env_steps']:,}" if hit else "not reached"
@@ -196,6 +211,7 @@ def main() -> None:
         )
     except ConfigError as e:
         fail(str(e))
+    policies = write_policies(run_dir, config, result.carry, result.env_steps[-1])
     progress = os.path.join(run_dir, "progress.csv")
     hits, finals, bests, mean = (
         first_reaching(progress, args.target),
@@ -219,6 +235,7 @@ def main() -> None:
             str(s): dict(final_return=finals[s], best=bests[s], reached=hits.get(s)) for s in sorted(finals)
         },
         mean_of_seeds=mean,
+        policies=[os.path.relpath(p, run_dir) for p in policies],
         config=dataclasses.asdict(config),
     )
     with open(os.path.join(run_dir, "summary.json"), "w") as f:

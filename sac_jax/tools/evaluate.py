@@ -5,6 +5,10 @@ Runs the run's deterministic policy (latest or chosen checkpoint) for N episodes
 of the task, prints the return's mean, standard error, min and max, the episode length and the
 termination rate of each engine side by side, and writes them as JSON to a new file under
 RUN_DIR/evaluations/ (nothing in the run directory is overwritten).
+
+In place of RUN_DIR, a policy file (`POLICY.npz`, as `python -m sac_jax.tools.export` or
+`benchmarks/perf/time_to_return.py` write one) is run with NumPy alone, its results written under
+evaluations/ beside it.
 """
 
 from __future__ import annotations
@@ -14,8 +18,21 @@ import importlib.metadata
 import json
 import os
 import sys
+import zipfile
+from typing import NamedTuple
 
 from sac_jax.validation import ConfigError
+
+
+class Evaluated(NamedTuple):
+    """What is evaluated: a run's policy or a policy file's, as engines.Act with what names it."""
+
+    task: str
+    act: object  # sac_jax.tools.engines.Act
+    env_steps: int  # of training behind the policy
+    seed: int  # the agent's seed
+    time_feature: bool
+    training_episode_length: int | None  # None where a policy file does not say
 
 
 def _versions() -> dict:
@@ -29,12 +46,11 @@ def _versions() -> dict:
     return out
 
 
-def evaluate(policy, episodes: int, seed: int, episode_length: int) -> dict:
-    """Both engines' summaries (sac_jax.tools.engines.summarize) of `episodes` episodes of `policy`."""
+def evaluate(task: str, act, episodes: int, seed: int, episode_length: int) -> dict:
+    """Both engines' summaries (sac_jax.tools.engines.summarize) of `episodes` episodes of `act`
+    (an engines.Act) on `task`."""
     from sac_jax.tools import engines
 
-    task = policy.config.env
-    act = engines.policy_acts(policy)
     return dict(
         gymnasium=engines.gymnasium_episodes(task, act, episodes, seed, episode_length),
         mjx=engines.mjx_episodes(task, act, episodes, seed, episode_length),
@@ -69,46 +85,91 @@ def table(report: dict) -> str:
     return "\n".join(rows + [line])
 
 
-def _check_task(args) -> None:
-    """ConfigError unless the run trained a task that ports a Gymnasium one."""
+def _check_task(task: str, source: str) -> None:
+    """ConfigError unless `task` (what `source` trained) ports a Gymnasium one."""
     from envs.originals import GYMNASIUM_IDS
-    from sac_jax.run.saved_config import load_config
 
-    task = load_config(args.run_dir, source=f"run directory {args.run_dir}").env
     if task not in GYMNASIUM_IDS:
         raise ConfigError(
-            f"{args.run_dir} trained {task!r}, which ports no Gymnasium task; evaluate takes runs of "
+            f"{source} trained {task!r}, which ports no Gymnasium task; evaluate takes runs of "
             f"{', '.join(sorted(GYMNASIUM_IDS))} (python -m sac_jax.tools.play RUN_DIR runs any run)"
         )
-    if args.json and os.path.exists(args.json):
-        raise ConfigError(f"--json {args.json} already exists; choose a new path")
 
 
-def _outputs(args, policy) -> tuple[int, str]:
+def _from_run(args) -> Evaluated:
+    """The policy of a run directory's checkpoint (args.checkpoint, args.seed_index)."""
+    from sac_jax.run.saved_config import load_config
+    from sac_jax.tools import engines
+    from sac_jax.tools.policy import load_policy
+
+    _check_task(load_config(args.source, source=f"run directory {args.source}").env, args.source)
+    policy = load_policy(args.source, args.seed_index, args.checkpoint)
+    config = policy.config
+    return Evaluated(
+        config.env,
+        engines.policy_acts(policy),
+        policy.env_steps,
+        policy.seed,
+        config.time_feature,
+        config.episode_length,
+    )
+
+
+def _from_file(args) -> Evaluated:
+    """The policy in an exported .npz file, run with NumPy alone."""
+    from sac_jax.tools.numpy_policy import NumpyPolicy
+
+    for flag, value in (("--checkpoint", args.checkpoint), ("--seed-index", args.seed_index)):
+        if value is not None:
+            raise ConfigError(f"{flag} picks from a run directory; {args.source} is one policy already")
+    try:
+        policy = NumpyPolicy(args.source)
+        task = str(policy.params["env"])
+        env_steps, seed = int(policy.params["env_steps"]), int(policy.params["seed"])
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        reason = e.strerror if isinstance(e, OSError) and e.strerror else str(e).split(". ")[0]
+        raise ConfigError(
+            f"{args.source} cannot be read as a policy ({reason}); pass a file that export wrote"
+        ) from None
+    _check_task(task, args.source)
+    horizon = policy.time_feature_horizon
+    return Evaluated(task, policy, env_steps, seed, bool(horizon), horizon or None)
+
+
+def _outputs(args, evaluated: Evaluated) -> tuple[int, str]:
     """(time limit, JSON path) of the evaluation, the path's directory made."""
     from envs.originals import time_limit
     from sac_jax.paths import free_path
 
-    name = f"{policy.env_steps}-seed{policy.seed}.json"
-    path = args.json or free_path(os.path.join(args.run_dir, "evaluations", name))
+    if args.json and os.path.exists(args.json):
+        raise ConfigError(f"--json {args.json} already exists; choose a new path")
+    if args.source.endswith(".npz"):
+        directory = os.path.join(os.path.dirname(os.path.abspath(args.source)), "evaluations")
+        name = f"{os.path.basename(args.source)[: -len('.npz')]}.json"
+    else:
+        directory = os.path.join(args.source, "evaluations")
+        name = f"{evaluated.env_steps}-seed{evaluated.seed}.json"
+    path = args.json or free_path(os.path.join(directory, name))
     try:
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     except OSError as e:
         raise ConfigError(f"cannot create the directory of {path} ({e.strerror}); pass --json PATH") from None
-    return args.episode_length or time_limit(policy.config.env), path
+    return args.episode_length or time_limit(evaluated.task), path
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m sac_jax.tools.evaluate", description=__doc__)
-    parser.add_argument("run_dir")
+    parser.add_argument("source", metavar="RUN_DIR", help="a run directory, or a policy file POLICY.npz")
     parser.add_argument("--episodes", type=int, default=10, help="episodes per engine")
     parser.add_argument("--seed", type=int, default=0, help="reset seeds: Gymnasium's seed+i, MJX's key")
     parser.add_argument("--checkpoint", type=int, help="env steps of the checkpoint (default: latest)")
-    parser.add_argument("--seed-index", type=int, default=0, help="which of the run's seeds")
+    parser.add_argument("--seed-index", type=int, help="which of the run's seeds (default: the first)")
     parser.add_argument(
         "--episode-length", type=int, help="time limit (default: Gymnasium's, 1000 for the v5 tasks)"
     )
-    parser.add_argument("--json", help="where to write the results (default: RUN_DIR/evaluations/)")
+    parser.add_argument(
+        "--json", help="where to write the results (default: evaluations/ in RUN_DIR or beside POLICY.npz)"
+    )
     args = parser.parse_args(argv)
     try:
         for name in ("episodes", "episode_length"):
@@ -117,39 +178,41 @@ def main(argv: list[str] | None = None) -> None:
                 raise ConfigError(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
         if args.seed < 0:  # Gymnasium refuses a negative reset seed, after the policy has loaded
             raise ConfigError(f"--seed must be an integer >= 0, got {args.seed}")
-        _check_task(args)
-        from sac_jax.tools.policy import load_policy
-
-        policy = load_policy(args.run_dir, args.seed_index, args.checkpoint)
-        episode_length, path = _outputs(args, policy)
+        if args.source.endswith(".npz"):
+            evaluated = _from_file(args)
+        else:
+            args.seed_index = args.seed_index or 0
+            evaluated = _from_run(args)
+        episode_length, path = _outputs(args, evaluated)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
 
     from envs.originals import gymnasium_id
 
-    config = policy.config
+    trained = evaluated.training_episode_length
     print(
-        f"{config.env}: policy of seed {policy.seed} at {policy.env_steps:,} env steps; {args.episodes} "
-        f"deterministic episodes per engine, time limit {episode_length} "
-        f"(training's: {config.episode_length})"
+        f"{evaluated.task}: policy of seed {evaluated.seed} at {evaluated.env_steps:,} env steps; "
+        f"{args.episodes} deterministic episodes per engine, time limit {episode_length}"
+        + (f" (training's: {trained})" if trained else "")
     )
-    report = evaluate(policy, args.episodes, args.seed, episode_length)
+    report = evaluate(evaluated.task, evaluated.act, args.episodes, args.seed, episode_length)
     print(table(report))
-    result = dict(
-        run_dir=os.path.abspath(args.run_dir),
-        env=config.env,
-        gymnasium_id=gymnasium_id(config.env),
-        checkpoint_env_steps=policy.env_steps,
-        seed_index=args.seed_index,
-        agent_seed=policy.seed,
-        episodes=args.episodes,
-        episode_length=episode_length,
-        reset_seed=args.seed,
-        time_feature=config.time_feature,
-        versions=_versions(),
+    source = "policy_file" if args.source.endswith(".npz") else "run_dir"
+    result = {
+        source: os.path.abspath(args.source),
+        "env": evaluated.task,
+        "gymnasium_id": gymnasium_id(evaluated.task),
+        "checkpoint_env_steps": evaluated.env_steps,
+        "seed_index": args.seed_index,
+        "agent_seed": evaluated.seed,
+        "episodes": args.episodes,
+        "episode_length": episode_length,
+        "reset_seed": args.seed,
+        "time_feature": evaluated.time_feature,
+        "versions": _versions(),
         **report,
-    )
+    }
     with open(path, "x") as f:  # exclusive: a file that appeared meanwhile is kept
         json.dump(result, f, indent=1)
     print(f"results: {path}")

@@ -50,26 +50,28 @@ def policy_arrays(state, sac, action_low, action_high) -> dict[str, np.ndarray]:
     )
 
 
-def export_policy(run_dir: str, path: str, seed_index: int = 0, checkpoint: int | None = None) -> str:
-    """Writes the policy of seed `seed_index` at checkpoint `checkpoint` (env steps; default the
-    latest) to `path`, a new `.npz` file (ConfigError if it exists); returns `path`."""
-    import envs
-    from envs import wrappers
-    from sac_jax.tools.policy import load_policy
-
+def check_new_policy_path(path: str) -> None:
+    """ConfigError unless `path` names a new .npz file."""
     if not path.endswith(".npz"):
         raise ConfigError(f"{path}: the exported policy is a .npz file; give a path ending in .npz")
     if os.path.exists(path):
         raise ConfigError(f"{path} already exists; choose a new path")
-    policy = load_policy(run_dir, seed_index, checkpoint)
-    config = policy.config
+
+
+def write_policy(path: str, state, config, env_steps: int, seed: int) -> str:
+    """Writes `state` (a SACState of one agent of a run of `config`, trained for `env_steps` env
+    steps from `seed`) to `path`, a new `.npz` file (ConfigError if it exists); returns `path`."""
+    import envs
+    from envs import wrappers
+
+    check_new_policy_path(path)
     low, high = wrappers.action_bounds(envs.make(config.env))
-    arrays = policy_arrays(policy.state, config.sac, low, high)
+    arrays = policy_arrays(state, config.sac, low, high)
     arrays.update(
         time_feature_horizon=np.array(config.episode_length if config.time_feature else 0),
         env=np.array(config.env),
-        env_steps=np.array(policy.env_steps),
-        seed=np.array(policy.seed),
+        env_steps=np.array(env_steps),
+        seed=np.array(seed),
     )
     directory = os.path.dirname(os.path.abspath(path))
     try:
@@ -84,6 +86,16 @@ def export_policy(run_dir: str, path: str, seed_index: int = 0, checkpoint: int 
         os.remove(path)  # no half-written policy left behind
         raise
     return path
+
+
+def export_policy(run_dir: str, path: str, seed_index: int = 0, checkpoint: int | None = None) -> str:
+    """Writes the policy of seed `seed_index` at checkpoint `checkpoint` (env steps; default the
+    latest) to `path`, a new `.npz` file (ConfigError if it exists); returns `path`."""
+    from sac_jax.tools.policy import load_policy
+
+    check_new_policy_path(path)
+    policy = load_policy(run_dir, seed_index, checkpoint)
+    return write_policy(path, policy.state, policy.config, policy.env_steps, policy.seed)
 
 
 def main(argv: list[str] | None = None) -> None:
