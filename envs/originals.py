@@ -1,6 +1,9 @@
-"""Which Gymnasium v5 task each of the project's MJX tasks ports, and that task's time limit."""
+"""Which Gymnasium v5 task each of the project's MJX tasks ports, that task's time limit, and
+which of its healthy bounds a terminal observation breaks."""
 
 from __future__ import annotations
+
+import numpy as np
 
 # envs.make name -> Gymnasium id of the task it ports (same model file, reward, termination, noise).
 GYMNASIUM_IDS = {
@@ -28,3 +31,49 @@ def time_limit(name: str) -> int | None:
     import gymnasium
 
     return int(gymnasium.spec(gym_id).max_episode_steps)
+
+
+def _outside(x, low: float, high: float) -> bool:
+    return not low < x < high
+
+
+# Each task's termination rules in Gymnasium v5's order, as (cause, test of the terminal
+# observation) on the default observation layout (the root's x and y left out): for the walkers
+# obs[0] is the torso's height, and for the planar ones obs[1] its angle. Ant's bounds are inclusive,
+# the others' exclusive, as in Gymnasium (and envs/locomotion.py).
+_TERMINATIONS = {
+    "ant": (
+        ("not finite", lambda o: not np.all(np.isfinite(o))),
+        ("height below 0.2", lambda o: o[0] < 0.2),
+        ("height above 1.0", lambda o: o[0] > 1.0),
+    ),
+    "hopper": (
+        ("height below 0.7", lambda o: o[0] <= 0.7),
+        ("angle outside (-0.2, 0.2)", lambda o: _outside(o[1], -0.2, 0.2)),
+        # The range covers qpos[2:] and the unclipped qvel; the observation clips qvel at 10, so
+        # only its positions can be tested here.
+        ("state outside (-100, 100)", lambda o: not np.all(np.abs(o[1:5]) < 100.0)),
+    ),
+    "walker2d": (
+        ("height outside (0.8, 2.0)", lambda o: _outside(o[0], 0.8, 2.0)),
+        ("angle outside (-1, 1)", lambda o: _outside(o[1], -1.0, 1.0)),
+    ),
+    "humanoid": (("height outside (1.0, 2.0)", lambda o: _outside(o[0], 1.0, 2.0)),),
+    "inverted_pendulum": (
+        ("not finite", lambda o: not np.all(np.isfinite(o))),
+        ("angle outside [-0.2, 0.2]", lambda o: abs(o[1]) > 0.2),
+    ),
+    # Its one rule, the pole's tip at or below 1.0, is a site's height, not in the observation.
+    "inverted_double_pendulum": (("tip at or below 1.0", lambda o: True),),
+}
+
+
+def termination_cause(name: str, obs) -> str:
+    """The first of task `name`'s termination rules (Gymnasium v5's) that its terminal observation
+    `obs` breaks, for example "height above 1.0" for an Ant that jumped; "unknown" where none
+    does or the task has none (HalfCheetah never terminates)."""
+    obs = np.asarray(obs, np.float64)
+    for cause, breaks in _TERMINATIONS.get(name, ()):
+        if breaks(obs):
+            return cause
+    return "unknown"

@@ -39,6 +39,9 @@ def check_episodes(summary: dict, episode_length: int) -> None:
         assert 1 <= length <= episode_length
     assert summary["return_min"] <= summary["return_mean"] <= summary["return_max"]
     assert summary["terminated_fraction"] == sum(summary["terminated"]) / EPISODES
+    # the pole's angle past 0.2 is the task's one way to terminate with finite states
+    ended = sum(summary["terminated"])
+    assert summary["terminations"] == ({"angle outside [-0.2, 0.2]": ended} if ended else {})
 
 
 def assert_engines_agree(report: dict) -> None:

@@ -11,6 +11,7 @@ import pytest
 import envs
 from envs import wrappers
 from envs.originals import GYMNASIUM_IDS as GYM_IDS
+from envs.originals import termination_cause
 
 # Gymnasium v5 observation and action sizes with default options.
 SIZES = {
@@ -121,6 +122,44 @@ def _playground_installed() -> bool:
 
 
 @pytest.mark.skipif(_playground_installed(), reason="checks the message shown without the extra")
+@pytest.mark.parametrize(
+    "task, index, value, cause",
+    [
+        ("ant", 2, 1.2, "height above 1.0"),
+        ("hopper", 1, 0.6, "height below 0.7"),
+        ("hopper", 2, 0.5, "angle outside (-0.2, 0.2)"),
+        ("walker2d", 1, 2.5, "height outside (0.8, 2.0)"),
+        ("walker2d", 2, 1.5, "angle outside (-1, 1)"),
+        ("humanoid", 2, 0.9, "height outside (1.0, 2.0)"),
+        ("inverted_pendulum", 1, 0.5, "angle outside [-0.2, 0.2]"),
+    ],
+)
+def test_termination_cause_names_the_bound_gymnasium_terminated_on(task, index, value, cause):
+    """From a state with qpos[index] = value past one bound, one step of Gymnasium's own task
+    terminates, and its terminal observation tells which bound."""
+    env = gym.make(GYM_IDS[task])
+    healthy, _ = env.reset(seed=0)
+    assert termination_cause(task, healthy) == "unknown"
+    qpos = env.unwrapped.init_qpos.copy()
+    qpos[index] = value
+    env.unwrapped.set_state(qpos, env.unwrapped.init_qvel)
+    obs, _, terminated, _, _ = env.step(np.zeros(env.action_space.shape))
+    assert terminated and termination_cause(task, obs) == cause
+    env.close()
+
+
+def test_termination_cause_of_bounds_no_single_step_reaches():
+    # An Ant's torso below 0.2 is inside the floor, which pushes it out within a step.
+    ant = np.zeros(105)
+    assert termination_cause("ant", np.concatenate([[0.1], ant[1:]])) == "height below 0.2"
+    assert termination_cause("ant", np.concatenate([[np.nan], ant[1:]])) == "not finite"
+    assert termination_cause("hopper", np.array([1.2, 0.0, 150.0, 0, 0] + [0.0] * 6)) == (
+        "state outside (-100, 100)"
+    )
+    assert termination_cause("inverted_double_pendulum", np.zeros(9)) == "tip at or below 1.0"
+    assert termination_cause("halfcheetah", np.zeros(17)) == "unknown"
+
+
 def test_playground_tasks_say_how_to_install_the_extra():
     with pytest.raises(envs.UnknownEnvError, match=r"pip install -e '\.\[playground\]'"):
         envs.make("playground-CheetahRun")

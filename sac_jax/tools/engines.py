@@ -8,6 +8,7 @@ every episode at once. `summarize` reduces either side's episodes to the same st
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable
 
 import numpy as np
@@ -19,12 +20,15 @@ Act = Callable[[np.ndarray, int], np.ndarray]
 ENGINES = {"gymnasium": "Gymnasium (MuJoCo C)", "mjx": "project (MJX)"}
 
 
-def summarize(returns, lengths, terminated) -> dict:
+def summarize(returns, lengths, terminated, causes=None) -> dict:
     """Mean, standard error (None for one episode), min and max of the returns and lengths, the
-    fraction of episodes that terminated (rather than reaching the time limit), and the episodes."""
+    fraction of episodes that terminated (rather than reaching the time limit), how many ended by
+    each cause (`causes`: per episode, envs.originals.termination_cause's label where it
+    terminated), and the episodes."""
     returns, lengths = np.asarray(returns, np.float64), np.asarray(lengths, np.int64)
     terminated = np.asarray(terminated, bool)
     n = len(returns)
+    ended_by = Counter(c or "unknown" for c, t in zip(causes or [None] * n, terminated, strict=True) if t)
 
     def se(x):
         return float(x.std(ddof=1) / np.sqrt(n)) if n > 1 else None
@@ -40,6 +44,7 @@ def summarize(returns, lengths, terminated) -> dict:
         length_min=int(lengths.min()),
         length_max=int(lengths.max()),
         terminated_fraction=float(terminated.mean()),
+        terminations=dict(sorted(ended_by.items(), key=lambda item: (-item[1], item[0]))),
         returns=returns.tolist(),
         lengths=lengths.tolist(),
         terminated=terminated.tolist(),
@@ -51,10 +56,10 @@ def gymnasium_episodes(task: str, act: Act, episodes: int, seed: int, episode_le
     TimeLimit set to `episode_length`), episode i reset with seed `seed + i`."""
     import gymnasium
 
-    from envs.originals import gymnasium_id
+    from envs.originals import gymnasium_id, termination_cause
 
     env = gymnasium.make(gymnasium_id(task), max_episode_steps=episode_length)
-    returns, lengths, terminated = [], [], []
+    returns, lengths, terminated, causes = [], [], [], []
     try:
         for episode in range(episodes):
             obs, _ = env.reset(seed=seed + episode)
@@ -66,17 +71,20 @@ def gymnasium_episodes(task: str, act: Act, episodes: int, seed: int, episode_le
             returns.append(total)
             lengths.append(t)
             terminated.append(bool(term))
+            causes.append(termination_cause(task, obs) if term else None)
     finally:
         env.close()
-    return summarize(returns, lengths, terminated)
+    return summarize(returns, lengths, terminated, causes)
 
 
 def mjx_episodes(task: str, act: Act, episodes: int, seed: int, episode_length: int) -> dict:
     """`episodes` episodes of the project's MJX task `task`, stepped together as one vector env
     until every one has ended, reset noise drawn from `jax.random.PRNGKey(seed)`."""
     import envs
+    from envs.originals import termination_cause
 
     vector = envs.as_gymnasium(task, episodes, episode_length=episode_length)
+    causes: list[str | None] = [None] * episodes
     obs, _ = vector.reset(seed=seed)
     alive = np.ones(episodes, bool)
     returns, lengths, terminated = np.zeros(episodes), np.zeros(episodes, np.int64), np.zeros(episodes, bool)
@@ -85,11 +93,13 @@ def mjx_episodes(task: str, act: Act, episodes: int, seed: int, episode_length: 
         obs, reward, term, trunc, _ = vector.step(act(obs, t))
         returns += np.where(alive, reward, 0.0)
         lengths += alive
+        for i in np.flatnonzero(alive & term):  # NextStep: obs is still the terminal observation
+            causes[i] = termination_cause(task, obs[i])
         terminated |= alive & term  # as Gymnasium's TimeLimit: terminating at the limit terminates
         alive &= ~(term | trunc)  # an ended env restarts (NextStep); its new episode is not counted
         t += 1
     vector.close()
-    return summarize(returns, lengths, terminated)
+    return summarize(returns, lengths, terminated, causes)
 
 
 def policy_acts(policy) -> Act:

@@ -75,6 +75,11 @@ def table(report: dict) -> str:
             f"{s['return_min']:>10.2f}{s['return_max']:>10.2f}{s['length_mean']:>9.1f}"
             f"{s['terminated_fraction']:>12.0%}"
         )
+    for engine, title in ENGINES.items():
+        ended_by = report[engine].get("terminations")
+        if ended_by:
+            causes = ", ".join(f"{cause} {count}" for cause, count in ended_by.items())
+            rows.append(f"terminations, {title}: {causes}")
     ours, theirs = report["mjx"], report["gymnasium"]
     gap = ours["return_mean"] - theirs["return_mean"]
     line = f"MJX - Gymnasium: return mean {gap:+.2f}"
