@@ -129,10 +129,13 @@ SETTINGS: dict[str, dict] = {
     ),
     # Massively parallel collection with large batches, in the spirit of FastSAC/FastTD3: 1,024
     # environments, 8 updates of 4,096 transitions per batched step (each transition is sampled 32
-    # times on average), wider LayerNorm critics and observation normalisation. On one H200 its 3
-    # seeds' mean reaches 10,000 on HalfCheetah in 555 s and 3,543 on Ant in 470 s (3,911 in 600 s
-    # with TF32 networks), compile included (benchmarks/RESULTS.md, "Time to a return"); its tuning
-    # for Ant goes on in benchmarks/NOTES.md.
+    # times on average), wider LayerNorm critics and observation normalisation, the networks'
+    # matmuls in TF32 (at batch 4,096 and 512 units the update is compute-bound; on Ant's
+    # precision study TF32 learned as well as float32 within the seeds' spread,
+    # benchmarks/ABLATIONS.md; `--matmul-precision highest` restores float32). On one H200 its 3
+    # seeds' mean reached 10,000 on HalfCheetah in 555 s with float32 networks, and 3,911 on Ant
+    # in 600 s with TF32 ones, compile included (benchmarks/RESULTS.md, "Time to a return"); its
+    # tuning for Ant goes on in benchmarks/NOTES.md.
     "fast": dict(
         num_envs=1024,
         updates_per_step=8,
@@ -143,7 +146,11 @@ SETTINGS: dict[str, dict] = {
         eval_episodes=8,
         buffer_size=4_000_000,
         sac=dict(
-            hidden_sizes=(512, 512), batch_size=4096, critic_layer_norm=True, normalize_observations=True
+            hidden_sizes=(512, 512),
+            batch_size=4096,
+            critic_layer_norm=True,
+            normalize_observations=True,
+            matmul_precision="tensorfloat32",
         ),
     ),
     "report": _REPORT,

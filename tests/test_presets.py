@@ -20,6 +20,8 @@ def test_settings_apply_on_top_of_the_environment_preset():
     fast = presets.named("fast", "ant")
     assert fast.env == "ant" and fast.num_envs == 1024 and fast.sac.critic_layer_norm
     assert fast.sac.hidden_sizes == (512, 512) and fast.sac.normalize_observations
+    # TF32 networks (ABLATIONS.md, "Beyond the report: matmul precision"); the flag restores float32.
+    assert fast.sac.matmul_precision == "tensorfloat32"
     parallel = presets.named("classic-parallel", "ant")
     # One update of batch 256 per env step, as the classic setting, with the envs stepping at once.
     assert parallel.updates_per_step / parallel.num_envs == classic.updates_per_step / classic.num_envs
@@ -27,6 +29,16 @@ def test_settings_apply_on_top_of_the_environment_preset():
     assert presets.named("pendulum", "pendulum") == presets.preset("pendulum")
     for config in (classic, fast, parallel, presets.named("classic", "pendulum")):
         validate(config)
+
+
+def test_a_flag_overrides_the_fast_presets_tf32_networks():
+    """The runs of the fast preset made before its networks were TF32 are reproduced with
+    `--matmul-precision highest` (RESULTS.md's commands); the flag must reach the config."""
+    from sac_jax.cli import train_config
+
+    fast = presets.named("fast", "halfcheetah")
+    assert train_config(["--matmul-precision", "highest"], fast, "train.py").sac.matmul_precision == "highest"
+    assert train_config([], fast, "train.py").sac.matmul_precision == "tensorfloat32"
 
 
 def test_a_name_that_is_neither_a_setting_nor_an_environment_is_refused():

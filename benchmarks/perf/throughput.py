@@ -162,7 +162,13 @@ def main() -> None:
         choices=choices(MatmulPrecision),
         help="also time our loop with the networks' matmuls at these precisions (e.g. tensorfloat32)",
     )
-    parser.add_argument("--seeds", type=int, nargs="*", default=[], help="also time these seed counts")
+    parser.add_argument(
+        "--seeds",
+        type=int,
+        nargs="*",
+        default=[],
+        help="also time these seed counts, at JAX's precision and at each of --precisions",
+    )
     parser.add_argument(
         "--guard-env",
         help="also time the loop on this env with and without the divergence guard (e.g. pendulum)",
@@ -199,9 +205,12 @@ def main() -> None:
     for precision in args.precisions:
         rows.append(bench_ours(args.env, setting, args.chunks, matmul_precision=precision))
         print(json.dumps(rows[-1]), flush=True)
+    # Seed counts at each precision too: issue 5's target 3 (8 seeds within 1.5x one seed's time)
+    # is asked of the fast preset, whose networks are TF32.
     for num_seeds in args.seeds:
-        rows.append(bench_ours(args.env, setting, args.chunks, num_seeds))
-        print(json.dumps(rows[-1]), flush=True)
+        for precision in (None, *args.precisions):
+            rows.append(bench_ours(args.env, setting, args.chunks, num_seeds, matmul_precision=precision))
+            print(json.dumps(rows[-1]), flush=True)
     if args.guard_env:
         for check_finite in (True, False):
             rows.append(bench_ours(args.guard_env, setting, args.chunks, check_finite=check_finite))
