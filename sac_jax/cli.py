@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import decimal
 import difflib
 import io
 import os
@@ -109,6 +110,7 @@ def train_config(argv: list[str], default, prog: str, description: str | None = 
 
     from sac_jax.config import TrainConfig
 
+    argv = integers_in_scientific_notation(argv)
     options = dict(default=default, args=argv, config=(tyro.conf.OmitArgPrefixes,))
     if any(arg in ("-h", "--help") for arg in argv):
         return tyro.cli(TrainConfig, description=description, **options)
@@ -123,6 +125,54 @@ def train_config(argv: list[str], default, prog: str, description: str | None = 
         fail(_tyro_one_line(captured.getvalue(), prog))
 
 
+def _integer_flags() -> set[str]:
+    """The flags of TrainConfig (and, unprefixed, SACConfig) whose values are integers or tuples of
+    them."""
+    import typing
+
+    from sac_jax.config import SACConfig, TrainConfig
+
+    flags = set()
+    for cls in (TrainConfig, SACConfig):
+        for name, hint in typing.get_type_hints(cls).items():
+            args = typing.get_args(hint)
+            if hint is int or (int in args and float not in args) or args == (int, ...):
+                flags.add("--" + name.replace("_", "-"))
+    return flags
+
+
+_SCIENTIFIC = re.compile(r"[+-]?\d+(\.\d*)?[eE][+-]?\d+")
+
+
+def integers_in_scientific_notation(argv: list[str]) -> list[str]:
+    """`argv` with each value of an integer flag written like 1e6 or 2.5e5 replaced by its digits,
+    so `--total-steps 1e6` means 1,000,000 as it does in the literature's tables. A value that is
+    not a whole number (1.5e0) is left for the parser to refuse."""
+    integer_flags = _integer_flags()
+    out, in_integer_flag = [], False
+    for arg in argv:
+        flag, eq, value = arg.partition("=")
+        if arg.startswith("--"):
+            in_integer_flag = flag in integer_flags and not eq
+            if eq and flag in integer_flags:
+                arg = flag + "=" + _digits(value)
+        elif in_integer_flag:
+            arg = _digits(arg)
+        out.append(arg)
+    return out
+
+
+def _digits(value: str) -> str:
+    # Decimal, not float: 1e30 becomes exactly 10**30, so a range error quotes the number typed. Past
+    # 40 digits the value is left as typed (the parser refuses it), never expanded (1e999999999).
+    if not _SCIENTIFIC.fullmatch(value):
+        return value
+    exact = decimal.Decimal(value)
+    if exact.adjusted() > 40 or exact != exact.to_integral_value():
+        return value
+    return str(int(exact))
+
+
 def _tyro_one_line(tyro_output: str, prog: str) -> str:
     """The message of tyro's boxed parse error, on one line; a value outside a flag's choices
     worded as validation words it."""
@@ -130,8 +180,17 @@ def _tyro_one_line(tyro_output: str, prog: str) -> str:
     if choice:
         return choice
     lines = [line.strip(" │╭╮╰╯") for line in tyro_output.splitlines()]
+    # The message is the box's first section, wrapped over as many lines as it needs: from the one
+    # after the title to the first rule.
+    first_section = []
+    for line in lines[1:]:
+        if not line.strip("─-"):
+            if first_section:
+                break
+            continue
+        first_section.append(line)
     lines = [line for line in lines if line.strip("─-")]
-    message = lines[1] if len(lines) > 1 else (lines[0] if lines else "invalid command line")
+    message = " ".join(first_section) or (lines[0] if lines else "invalid command line")
     if "Perhaps you meant:" in lines:
         guess = lines[lines.index("Perhaps you meant:") + 1].split()[0]
         message += f"; did you mean {guess}?"
