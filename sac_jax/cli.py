@@ -162,6 +162,16 @@ def integers_in_scientific_notation(argv: list[str]) -> list[str]:
     return out
 
 
+def whole_number(text: str) -> int:
+    """An argparse `type` for step counts: digits, or a whole number in scientific notation (1e6)."""
+    try:
+        return int(_digits(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a whole number; give digits or, e.g., 1e6"
+        ) from None
+
+
 def _digits(value: str) -> str:
     # Decimal, not float: 1e30 becomes exactly 10**30, so a range error quotes the number typed. Past
     # 40 digits the value is left as typed (the parser refuses it), never expanded (1e999999999).

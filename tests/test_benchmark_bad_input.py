@@ -15,6 +15,7 @@ CASES = [
     ("perf/throughput.py", ["--precisions", "foo"], "argument --precisions: invalid choice: 'foo'"),
     ("perf/throughput.py", ["--brax-steps", "-5"], "--brax-steps is -5; give 1 or more"),
     ("perf/throughput.py", ["--seeds", "2", "0"], "--seeds 2 0: every seed count is 1 or more"),
+    ("perf/throughput.py", ["--brax-steps", "2.5e-1"], "--brax-steps: '2.5e-1' is not a whole number"),
     ("perf/throughput.py", ["--guard-env", "nope"], "unknown environment 'nope'"),
     ("perf/env_throughput.py", ["--tasks", "ant", "nope"], "unknown environment 'nope'"),
     ("perf/env_throughput.py", ["--option", "iterations"], "--option 'iterations' is not NAME=VALUE"),

@@ -1,9 +1,11 @@
 """Integer flags written in scientific notation, as the literature writes step counts (1e6)."""
 
+import argparse
+
 import pytest
 
 from sac_jax import presets
-from sac_jax.cli import train_config
+from sac_jax.cli import train_config, whole_number
 
 
 def parse(*argv):
@@ -33,3 +35,9 @@ def test_a_value_too_long_to_expand_is_refused_naming_it(capsys):
         parse("--total-steps", "1e999999999")
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "'1e999999999'" in err
+
+
+def test_the_benchmarks_step_counts_read_scientific_notation_too():
+    assert [whole_number(text) for text in ("1e6", "2.5E5", "300")] == [1_000_000, 250_000, 300]
+    with pytest.raises(argparse.ArgumentTypeError, match="'1.5e0' is not a whole number"):
+        whole_number("1.5e0")

@@ -27,6 +27,7 @@ import jax
 
 import envs
 from benchmarks.common import RESULTS, commit, device_name, write_rows
+from sac_jax.cli import whole_number
 from sac_jax.config import MatmulPrecision, SACConfig, TrainConfig, choices
 from sac_jax.core.agent import make_agent
 from sac_jax.core.replay import random_transitions
@@ -152,7 +153,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="tiny sizes, for a CPU check")
     parser.add_argument("--chunks", type=int, default=4, help="timed chunks of our loop")
     parser.add_argument("--chunk-steps", type=int, default=200, help="batched env steps per chunk")
-    parser.add_argument("--brax-steps", type=int, default=400_000, help="env steps of the Brax run")
+    parser.add_argument("--brax-steps", type=whole_number, default=400_000, help="env steps of the Brax run")
     parser.add_argument("--skip-brax", action="store_true")
     parser.add_argument("--brax-evals", type=int, default=6, help="Brax's num_evals: epochs + 1")
     parser.add_argument(

@@ -58,7 +58,7 @@ from rich.console import Console
 
 from benchmarks.common import RESULTS, commit, device_name
 from sac_jax import presets, run
-from sac_jax.cli import fail, train_config
+from sac_jax.cli import fail, train_config, whole_number
 from sac_jax.config import TrainConfig, to_dict
 from sac_jax.run import compile_cache
 from sac_jax.run.plotting import plot_curves, read_curve
@@ -327,9 +327,9 @@ def main() -> None:
     parser.add_argument("--study", required=True, choices=sorted(STUDIES))
     parser.add_argument("--env", default="ant")
     parser.add_argument("--base", default="report", help="setting preset the variants start from")
-    parser.add_argument("--steps", type=int, default=1_000_000, help="env steps per seed")
+    parser.add_argument("--steps", type=whole_number, default=1_000_000, help="env steps per seed")
     parser.add_argument("--seeds", type=int, default=3)
-    parser.add_argument("--eval-every", type=int, default=None, help="default: the base preset's")
+    parser.add_argument("--eval-every", type=whole_number, default=None, help="default: the base preset's")
     parser.add_argument(
         "--variants", type=int, nargs="+", default=None, help="indices to train (default: all)"
     )
