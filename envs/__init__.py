@@ -77,6 +77,7 @@ def _task(module: str, cls_name: str) -> Callable[..., Env]:
 # The project's Gymnasium-v5-faithful tasks on MJX.
 _GYM_TASKS = {
     "ant": ("locomotion", "Ant"),
+    "ant-v4": ("locomotion", "AntV4"),
     "halfcheetah": ("locomotion", "HalfCheetah"),
     "hopper": ("locomotion", "Hopper"),
     "walker2d": ("locomotion", "Walker2d"),

@@ -1,4 +1,4 @@
-"""Gymnasium v5 locomotion tasks on MJX: HalfCheetah, Hopper, Walker2d, Ant, Humanoid.
+"""Gymnasium v5 locomotion tasks on MJX: HalfCheetah, Hopper, Walker2d, Ant, Humanoid (and Ant-v4).
 
 Each reproduces its Gymnasium v5 definition with the default options: model file, frame skip,
 observation layout, reward terms and weights, healthy ranges and termination, reset noise. The
@@ -118,6 +118,8 @@ class Ant(MjxEnv):
     xml_file = "ant.xml"
     frame_skip = 5
     observes_contact_forces = True
+    contact_cost_weight = 5e-4
+    pays_survival_on_termination = False
     HIP_GEOMS = ("aux_1_geom", "aux_2_geom", "aux_3_geom", "aux_4_geom")
     metric_names = (
         "reward_forward",
@@ -146,6 +148,8 @@ class Ant(MjxEnv):
         return jnp.clip(data.cfrc_ext, -1.0, 1.0)
 
     def observation(self, data):
+        if not self.observes_contact_forces:
+            return jnp.concatenate([data.qpos[2:], data.qvel])
         forces = self._contact_forces(data)[1:].ravel()
         return jnp.concatenate([data.qpos[2:], data.qvel, forces])
 
@@ -153,9 +157,9 @@ class Ant(MjxEnv):
         xy_velocity = (after.xpos[self.main_body, :2] - before.xpos[self.main_body, :2]) / self.dt
         state = jnp.concatenate([after.qpos, after.qvel])
         healthy = jnp.all(jnp.isfinite(state)) & (0.2 <= after.qpos[2]) & (after.qpos[2] <= 1.0)
-        survive = healthy.astype(xy_velocity.dtype)
+        survive = (healthy | self.pays_survival_on_termination).astype(xy_velocity.dtype)
         ctrl = _ctrl_cost(0.5, action)
-        contact = 5e-4 * jnp.sum(jnp.square(self._contact_forces(after)))
+        contact = self.contact_cost_weight * jnp.sum(jnp.square(self._contact_forces(after)))
         metrics = {
             "reward_forward": xy_velocity[0],
             "reward_ctrl": -ctrl,
@@ -165,6 +169,22 @@ class Ant(MjxEnv):
             "y_velocity": xy_velocity[1],
         }
         return xy_velocity[0] + survive - ctrl - contact, ~healthy, metrics
+
+
+class AntV4(Ant):
+    """Gymnasium's Ant-v4 with its defaults: Ant-v5 without the contact forces, neither observed
+    (27 observations, not 105) nor charged (`contact_cost_weight=0`), and with the healthy reward
+    paid on the step that ends an episode too (v4 pays it whenever termination is on; v5 fixed
+    that). From the same state Gymnasium's two tasks agree to the bit otherwise
+    (tests/test_gym_tasks.py). Most published SAC
+    results on Ant ran without informative contact forces: Ant-v4 leaves them out by default, and
+    Ant-v3 with mujoco-py 2.0 or later reads them as zeros (Gymnasium's Ant documentation), so its
+    contact cost was zero too. The step skips MJX's `rne_postconstraint`, which only the forces
+    need."""
+
+    observes_contact_forces = False
+    contact_cost_weight = 0.0
+    pays_survival_on_termination = True
 
 
 class Humanoid(MjxEnv):

@@ -1,5 +1,5 @@
-"""Which Gymnasium v5 task each of the project's MJX tasks ports, that task's time limit, and
-which of its healthy bounds a terminal observation breaks."""
+"""Which Gymnasium task (v5, and Ant's v4) each of the project's MJX tasks ports, that task's time
+limit, and which of its healthy bounds a terminal observation breaks."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ GYMNASIUM_IDS = {
     "hopper": "Hopper-v5",
     "walker2d": "Walker2d-v5",
     "ant": "Ant-v5",
+    "ant-v4": "Ant-v4",
     "humanoid": "Humanoid-v5",
     "inverted_pendulum": "InvertedPendulum-v5",
     "inverted_double_pendulum": "InvertedDoublePendulum-v5",
@@ -22,9 +23,21 @@ def gymnasium_id(name: str) -> str | None:
     return GYMNASIUM_IDS.get(name)
 
 
+def make_gymnasium(name: str, **kwargs):
+    """`gymnasium.make` of the original of `name` (keyword arguments passed on). Gymnasium's notice
+    that Ant-v4 is out of date is left out: `ant-v4` names that version on purpose."""
+    import warnings
+
+    import gymnasium
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r".*Ant-v4 is out of date", category=DeprecationWarning)
+        return gymnasium.make(GYMNASIUM_IDS[name], **kwargs)
+
+
 def time_limit(name: str) -> int | None:
-    """The `max_episode_steps` Gymnasium registers for the original of `name` (1000 for every v5
-    task), None for an environment that ports none."""
+    """The `max_episode_steps` Gymnasium registers for the original of `name` (1000 for each task
+    ported here), None for an environment that ports none."""
     gym_id = gymnasium_id(name)
     if gym_id is None:
         return None
@@ -66,6 +79,10 @@ _TERMINATIONS = {
     # Its one rule, the pole's tip at or below 1.0, is a site's height, not in the observation.
     "inverted_double_pendulum": (("tip at or below 1.0", lambda o: True),),
 }
+
+
+# Ant-v4's observation starts as Ant-v5's (the torso's height first), and its rules are the same.
+_TERMINATIONS["ant-v4"] = _TERMINATIONS["ant"]
 
 
 def termination_cause(name: str, obs) -> str:

@@ -66,6 +66,7 @@ _PRESETS: dict[str, dict] = {
 }
 for _name in list(_PRESETS):
     _PRESETS.setdefault(f"brax-{_name}", _PRESETS[_name])
+_PRESETS["ant-v4"] = _LOCOMOTION  # Gymnasium's Ant-v4 (envs.locomotion.AntV4); Brax has no twin of it
 
 
 def preset(env: str) -> TrainConfig:

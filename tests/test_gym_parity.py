@@ -58,6 +58,9 @@ TOLERANCES = {
     # by 1e-12 drifts up to 4e-6 from itself, hence the free margin. Before mujoco-mjx 4.1.0 the
     # free run drifted by order 1 within ten steps (envs/locomotion.py).
     "ant": Tolerance(1e-9, 1e-10, 1e-5, 1e-5),
+    # Ant-v4 (envs.locomotion.AntV4), Ant's tolerances: synced 6.8e-14 / 1.1e-14, free 8.9e-11 /
+    # 2.6e-11 (1 action seed, 4 runs, one terminating at step 30, where v4 pays the healthy reward).
+    "ant-v4": Tolerance(1e-9, 1e-10, 1e-5, 1e-5),
     # Humanoid, against Gymnasium with Newton in place of its PGS (the project's solver; PGS's own
     # answer is compared in benchmarks/RESULTS.md): synced 6.6e-2 / 1.8e-5 and free 0.27 / 4e-4
     # (2 action seeds, 8 runs), from the foot-pelvis contact of envs/locomotion.py; observations
@@ -66,7 +69,7 @@ TOLERANCES = {
 }
 # Tasks compared against Gymnasium's model with the project's constraint solver.
 PROJECT_SOLVER = {"humanoid"}
-SLOW = {"ant", "humanoid"}
+SLOW = {"ant", "ant-v4", "humanoid"}
 
 
 class Parity(NamedTuple):

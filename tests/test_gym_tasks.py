@@ -13,9 +13,10 @@ from envs import wrappers
 from envs.originals import GYMNASIUM_IDS as GYM_IDS
 from envs.originals import termination_cause
 
-# Gymnasium v5 observation and action sizes with default options.
+# Gymnasium's observation and action sizes with default options (v5; Ant also v4).
 SIZES = {
     "ant": (105, 8),
+    "ant-v4": (27, 8),
     "halfcheetah": (17, 6),
     "hopper": (11, 3),
     "walker2d": (17, 6),
@@ -74,6 +75,57 @@ def test_ant_without_hip_contacts_drops_the_hip_capsules_floor_contacts_only():
     assert changed == list(full.HIP_GEOMS)
     assert filtered.observation_size == full.observation_size
     assert full.hip_contacts  # Gymnasium's model is the default
+
+
+def test_gymnasiums_ant_v4_is_ant_v5_without_the_contact_forces_but_pays_the_last_step():
+    """What envs.locomotion.AntV4 relies on: Gymnasium's Ant-v4 is Ant-v5 with the contact forces
+    neither observed nor charged, to the bit, step for step, except that on the step that
+    terminates an episode v4 still pays the healthy reward (1.0) and v5 does not."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Gymnasium: Ant-v4 is out of date
+        v4 = gym.make("Ant-v4").unwrapped
+    v5 = gym.make("Ant-v5", include_cfrc_ext_in_observation=False, contact_cost_weight=0.0).unwrapped
+    obs4, _ = v4.reset(seed=3)
+    obs5, _ = v5.reset(seed=3)
+    np.testing.assert_array_equal(obs4, obs5)
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        action = rng.uniform(-1.0, 1.0, 8)
+        step4, step5 = v4.step(action), v5.step(action)
+        np.testing.assert_array_equal(step4[0], step5[0])
+        assert step4[1:4] == step5[1:4] and not step4[2]  # reward, terminated, truncated
+    # The torso thrown above the healthy range's top (1.0): both terminate, v4 pays 1.0 more.
+    qpos, qvel = v4.data.qpos.copy(), v4.data.qvel.copy()
+    qpos[2] = 1.5
+    for env in (v4, v5):
+        env.set_state(qpos, qvel)
+    action = np.zeros(8)
+    (obs4, reward4, terminated4, *_), (obs5, reward5, terminated5, *_) = v4.step(action), v5.step(action)
+    np.testing.assert_array_equal(obs4, obs5)
+    assert terminated4 and terminated5 and reward4 - reward5 == 1.0
+
+
+@pytest.mark.slow  # an Ant step's compile: about 40 s of a 2-core CPU, as for Ant's own parity
+def test_ant_v4_steps_as_gymnasiums_ant_v4_from_the_same_state():
+    """Two steps in float32 from a state of Gymnasium's Ant-v4 (the float64 comparison over 50
+    steps from several states is tests/test_gym_parity.py's)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Gymnasium: Ant-v4 is out of date
+        theirs = gym.make("Ant-v4").unwrapped
+    theirs.reset(seed=1)
+    ours = envs.make("ant-v4")
+    state = jax.jit(ours.reset_to)(theirs.data.qpos.copy(), theirs.data.qvel.copy())
+    step = jax.jit(ours.step)
+    for action in (np.full(8, 0.5), np.linspace(-1.0, 1.0, 8)):
+        obs, reward, terminated, _, info = theirs.step(action)
+        state = step(state, jnp.asarray(action, jnp.float32))
+        np.testing.assert_allclose(state.obs, obs, atol=1e-3)
+        np.testing.assert_allclose(state.reward, reward, rtol=1e-4, atol=1e-4)
+        assert bool(state.done) == terminated and float(state.metrics["reward_contact"]) == 0.0
 
 
 def test_batched_stepping_equals_unbatched():

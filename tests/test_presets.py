@@ -51,7 +51,7 @@ def test_a_name_that_is_neither_a_setting_nor_an_environment_is_refused():
 
 
 def test_the_mjx_locomotion_presets_fuse_evaluation_into_training_and_the_cheap_tasks_do_not():
-    for env in ("ant", "halfcheetah", "hopper", "walker2d", "humanoid", "brax-ant"):
+    for env in ("ant", "ant-v4", "halfcheetah", "hopper", "walker2d", "humanoid", "brax-ant"):
         assert presets.preset(env).fused_eval and presets.named("fast", env).fused_eval
     for env in ("pendulum", "inverted_pendulum", "inverted_double_pendulum"):
         assert not presets.preset(env).fused_eval

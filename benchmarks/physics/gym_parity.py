@@ -27,6 +27,7 @@ import numpy as np
 
 from envs import PHYSICS
 from envs.originals import GYMNASIUM_IDS as GYM_IDS
+from envs.originals import make_gymnasium
 
 # How far apart the nudged Gymnasium run starts, in every qpos entry.
 NUDGE = 1e-12
@@ -72,9 +73,8 @@ def put_like(mj_model, reference, mj_data):
 
 def gymnasium_env(task: str, solver=None):
     """Gymnasium's env for `task`, its constraint solver replaced by `solver` if one is given."""
-    import gymnasium as gym
 
-    gym_env = gym.make(GYM_IDS[task]).unwrapped
+    gym_env = make_gymnasium(task).unwrapped
     if solver is not None:
         gym_env.model.opt.solver = solver
     return gym_env

@@ -2,8 +2,8 @@
 
 Each engine starts its episodes from its own reset noise (the same distribution) and runs them to a
 termination or the time limit, through Gymnasium's interface on both sides: `gymnasium.make` of the
-`<Task>-v5` one episode at a time, and the MJX task as a vector env (`envs.as_gymnasium`) stepping
-every episode at once. `summarize` reduces either side's episodes to the same statistics.
+`<Task>-v5` (or Ant-v4) one episode at a time, and the MJX task as a vector env (`envs.as_gymnasium`)
+stepping every episode at once. `summarize` reduces either side's episodes to the same statistics.
 """
 
 from __future__ import annotations
@@ -54,11 +54,9 @@ def summarize(returns, lengths, terminated, causes=None) -> dict:
 def gymnasium_episodes(task: str, act: Act, episodes: int, seed: int, episode_length: int) -> dict:
     """`episodes` episodes of Gymnasium's original of `task`, as `gymnasium.make` builds it (its
     TimeLimit set to `episode_length`), episode i reset with seed `seed + i`."""
-    import gymnasium
+    from envs.originals import make_gymnasium, termination_cause
 
-    from envs.originals import gymnasium_id, termination_cause
-
-    env = gymnasium.make(gymnasium_id(task), max_episode_steps=episode_length)
+    env = make_gymnasium(task, max_episode_steps=episode_length)
     returns, lengths, terminated, causes = [], [], [], []
     try:
         for episode in range(episodes):
