@@ -176,11 +176,10 @@ class AntV4(Ant):
     (27 observations, not 105) nor charged (`contact_cost_weight=0`), and with the healthy reward
     paid on the step that ends an episode too (v4 pays it whenever termination is on; v5 fixed
     that). From the same state Gymnasium's two tasks agree to the bit otherwise
-    (tests/test_gym_tasks.py). Most published SAC
-    results on Ant ran without informative contact forces: Ant-v4 leaves them out by default, and
-    Ant-v3 with mujoco-py 2.0 or later reads them as zeros (Gymnasium's Ant documentation), so its
-    contact cost was zero too. The step skips MJX's `rne_postconstraint`, which only the forces
-    need."""
+    (tests/test_gym_tasks.py). Most published SAC results on Ant ran without informative contact
+    forces: Ant-v4 leaves them out by default, and Ant-v3 with mujoco-py 2.0 or later reads them as
+    zeros (Gymnasium's Ant documentation), so its contact cost was zero too. The step skips MJX's
+    `rne_postconstraint`, which only the forces need."""
 
     observes_contact_forces = False
     contact_cost_weight = 0.0
