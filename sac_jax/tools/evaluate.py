@@ -141,6 +141,11 @@ def _from_file(args) -> Evaluated:
     return Evaluated(task, policy, env_steps, seed, bool(horizon), horizon or None)
 
 
+def _is_policy_file(source: str) -> bool:
+    """Whether RUN_DIR names a policy file (POLICY.npz) rather than a run directory."""
+    return source.endswith(".npz")
+
+
 def _outputs(args, evaluated: Evaluated) -> tuple[int, str]:
     """(time limit, JSON path) of the evaluation, the path's directory made."""
     from envs.originals import time_limit
@@ -148,7 +153,7 @@ def _outputs(args, evaluated: Evaluated) -> tuple[int, str]:
 
     if args.json and os.path.exists(args.json):
         raise ConfigError(f"--json {args.json} already exists; choose a new path")
-    if args.source.endswith(".npz"):
+    if _is_policy_file(args.source):
         directory = os.path.join(os.path.dirname(os.path.abspath(args.source)), "evaluations")
         name = f"{os.path.basename(args.source)[: -len('.npz')]}.json"
     else:
@@ -183,7 +188,7 @@ def main(argv: list[str] | None = None) -> None:
                 raise ConfigError(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
         if args.seed < 0:  # Gymnasium refuses a negative reset seed, after the policy has loaded
             raise ConfigError(f"--seed must be an integer >= 0, got {args.seed}")
-        if args.source.endswith(".npz"):
+        if _is_policy_file(args.source):
             evaluated = _from_file(args)
         else:
             args.seed_index = args.seed_index or 0
@@ -203,7 +208,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     report = evaluate(evaluated.task, evaluated.act, args.episodes, args.seed, episode_length)
     print(table(report))
-    source = "policy_file" if args.source.endswith(".npz") else "run_dir"
+    source = "policy_file" if _is_policy_file(args.source) else "run_dir"
     result = {
         source: os.path.abspath(args.source),
         "env": evaluated.task,
