@@ -133,9 +133,9 @@ def main(argv: list[str] | None = None) -> None:
     except run.DivergedError as e:
         _fail(str(e), status=1)
     except run.Interrupted as e:
-        _fail(str(e), status=130)
+        cli.fail_at_once(str(e), status=130)
     except KeyboardInterrupt:
-        _fail("interrupted before training started; nothing was written", status=130)
+        cli.fail_at_once("interrupted before training started; nothing was written", status=130)
     del result
 
 

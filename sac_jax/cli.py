@@ -24,6 +24,17 @@ def fail(message: str, status: int = 2) -> NoReturn:
     sys.exit(status)
 
 
+def fail_at_once(message: str, status: int) -> NoReturn:
+    """`fail` without the interpreter's shutdown, for a run stopped by the user (a second Ctrl-C).
+    Its files are closed by then, but XLA's own threads can still be at work on a compile the
+    signal cut short, and tearing the interpreter down under them aborts the process ("FATAL:
+    exception not rethrown", status 134) after the one-line error."""
+    print(f"error: {message}", file=sys.stderr)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
+
+
 class UsageError(Exception):
     """A command line argparse refused; the message is one line."""
 

@@ -410,7 +410,10 @@ def train(
         raise
     except KeyboardInterrupt:
         if run.saved_chunk is None:
-            raise Interrupted("interrupted again before the first checkpoint; nothing to resume") from None
+            raise Interrupted(
+                f"interrupted again before the first checkpoint; nothing to resume: remove {run_dir} "
+                "and start the run again"
+            ) from None
         raise Interrupted(
             f"interrupted again; the last complete checkpoint is kept; resume with: {resume_command(run_dir)}"
         ) from None
