@@ -3,6 +3,8 @@ limit, and which of its healthy bounds a terminal observation breaks."""
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 
 # envs.make name -> Gymnasium id of the task it ports (same model file, reward, termination, noise).
@@ -24,15 +26,43 @@ def gymnasium_id(name: str) -> str | None:
 
 
 def make_gymnasium(name: str, **kwargs):
-    """`gymnasium.make` of the original of `name` (keyword arguments passed on). Gymnasium's notice
-    that Ant-v4 is out of date is left out: `ant-v4` names that version on purpose."""
+    """`gymnasium.make` of the original of `name` (keyword arguments passed on), without two notices
+    that speak of the files rather than the task: Gymnasium's that Ant-v4 is out of date (`ant-v4`
+    names that version on purpose), and MuJoCo 4's that HalfCheetah's file uses the deprecated
+    `settotalmass` (printed, and written to a MUJOCO_LOG.TXT in the working directory). Every other
+    MuJoCo warning is passed on."""
     import warnings
 
     import gymnasium
 
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _mujoco_warnings_without("'settotalmass' is deprecated"):
         warnings.filterwarnings("ignore", message=r".*Ant-v4 is out of date", category=DeprecationWarning)
         return gymnasium.make(GYMNASIUM_IDS[name], **kwargs)
+
+
+@contextlib.contextmanager
+def _mujoco_warnings_without(phrase: str):
+    """MuJoCo's warnings, less those containing `phrase`, while the block runs. A handler of one's
+    own replaces MuJoCo's printing and its log file, so the others are printed and logged here as
+    MuJoCo would."""
+    import mujoco
+
+    previous = mujoco.get_mju_user_warning()
+
+    def handler(message: str) -> None:
+        if phrase in message:
+            return
+        if previous is not None:
+            previous(message)
+            return
+        print(f"WARNING: {message}\n", flush=True)
+        mujoco.mju_writeLog("WARNING", message)
+
+    mujoco.set_mju_user_warning(handler)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
 
 
 def time_limit(name: str) -> int | None:
