@@ -50,6 +50,34 @@ def test_the_seeds_mean_reaches_the_target_where_every_seeds_row_is_in(tmp_path)
     assert time_to_return.mean_of_seeds(str(progress), -200)["reached"] is None
 
 
+def test_stop_when_reached_asks_every_seed_and_their_mean(tmp_path):
+    progress = tmp_path / "progress.csv"
+    progress.write_text(TWO_SEEDS_PROGRESS)
+    # -300: seed 1 at 1000 steps, seed 0 at 2000, the mean (-225) at 3000.
+    assert time_to_return.reached_by_all(str(progress), -300, seeds=2)
+    # -200: both seeds reach it (seed 0 at 3000), their mean never does.
+    assert not time_to_return.reached_by_all(str(progress), -200, seeds=2)
+    # A third seed whose rows are not in yet has not reached it.
+    assert not time_to_return.reached_by_all(str(progress), -300, seeds=3)
+
+
+def test_a_run_with_stop_when_reached_ends_at_the_first_evaluation_past_the_target(
+    tmp_path, monkeypatch, capsys
+):
+    argv = ["--env", "pendulum", "--preset", "pendulum", "--target", "-5000", "--seeds", "2"]
+    argv += ["--stop-when-reached", "--out", str(tmp_path), "--", "--total-steps", "8000"]
+    monkeypatch.setattr("sys.argv", ["time_to_return.py", *argv])
+    time_to_return.main()
+    capsys.readouterr()
+    (run_dir,) = tmp_path.iterdir()
+    summary = json.loads((run_dir / "summary.json").read_text())
+    # Any return beats -5,000: the first evaluation (after the warm-up) ends the run, not 8,000 steps.
+    first_row = summary["mean_of_seeds"]["reached"]["env_steps"]
+    assert summary["env_steps_done"] == first_row < 8000
+    assert summary["stopped_when_reached"] and not summary["stopped_by_budget"]
+    assert summary["policies"] == ["policies/seed-0.npz", "policies/seed-1.npz"]
+
+
 def test_the_wall_time_curve_is_drawn_from_evaluations_every_seed_has(tmp_path):
     progress = tmp_path / "progress.csv"
     progress.write_text(

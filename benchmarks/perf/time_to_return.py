@@ -2,20 +2,23 @@
 seeds' mean.
 
     python benchmarks/perf/time_to_return.py --env ant --preset fast --target 5000 --budget-s 600
-    python benchmarks/perf/time_to_return.py --env halfcheetah --preset classic --target 10000
+    python benchmarks/perf/time_to_return.py --env halfcheetah --target 10000 --stop-when-reached
     python benchmarks/perf/time_to_return.py --env ant --preset classic-parallel --target 5000 --budget-s 560
     python benchmarks/perf/time_to_return.py --env pendulum --preset pendulum --target -300 --seeds 2  # CPU
 
 Trains the seeds vmapped in one program (`train.py`'s loop, evaluation after every chunk) until the
 end of the preset's steps or the wall-clock budget: no chunk begins that would end past it with the
 evaluations under way at the stop, which then finish (judged by the last chunk's time without its
-compile; the first chunk always runs: `stop_by` in sac_jax/run/driver.py). It writes no checkpoint, which at
-these replay sizes takes minutes. A seed reaches the target at the first evaluation whose mean
-deterministic return is at least `--target`; the time is the run's wall time at that row, when the
-agent had trained that far. With fused evaluation (the locomotion presets) that row's episodes end
-up to a few chunks later: `known_s` is the wall time then, from system.csv. Presets: `fast`,
-`classic`, `classic-parallel` (sac_jax/presets.py), or the env's default (`--preset <env>`). Flags
-after `--` override fields as in train.py, e.g. `-- --batch-size 4096`.
+compile; the first chunk always runs: `stop_by` in sac_jax/run/driver.py). `--stop-when-reached`
+ends it sooner, before the first chunk that would begin after every seed and the seeds' mean have
+reached the target, so that a budget that is only a bound costs no more time than the answer
+needs. It writes no checkpoint, which at these replay sizes takes minutes. A seed reaches the
+target at the first evaluation whose mean deterministic return is at least `--target`; the time is
+the run's wall time at that row, when the agent had trained that far. With fused evaluation (the
+locomotion presets) that row's episodes end up to a few chunks later: `known_s` is the wall time
+then, from system.csv. Presets: `fast`, `classic`, `classic-parallel` (sac_jax/presets.py), or the
+env's default (`--preset <env>`). Flags after `--` override fields as in train.py, e.g.
+`-- --batch-size 4096`.
 Writes the run under benchmarks/results/time_to_return/ (progress.csv; curve.png, the return
 against env steps; curve_wall_time.png, against wall time with the target; config.json; each
 seed's final policy as policies/seed-S.npz, which `python -m sac_jax.tools.evaluate` runs on
@@ -83,6 +86,14 @@ def mean_of_seeds(progress_csv: str, target: float) -> dict:
         if reached is None and mean >= target:
             reached = dict(env_steps=at, wall_time=wall, known_s=known.get(at, wall))
     return dict(best=best, reached=reached)
+
+
+def reached_by_all(progress_csv: str, target: float, seeds: int) -> bool:
+    """Whether every one of the `seeds` seeds, and their mean, has reached `target` at an
+    evaluation whose episodes are over (a fused run writes a row once they are)."""
+    if len(first_reaching(progress_csv, target)) < seeds:
+        return False
+    return mean_of_seeds(progress_csv, target)["reached"] is not None
 
 
 def final_returns(progress_csv: str) -> dict[int, float]:
@@ -179,6 +190,11 @@ def main() -> None:
     parser.add_argument("--target", type=float)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--budget-s", type=float, default=600.0, help="wall-clock limit, compile included")
+    parser.add_argument(
+        "--stop-when-reached",
+        action="store_true",
+        help="end the run once every seed and the seeds' mean have reached the target",
+    )
     parser.add_argument("--out", default=os.path.join(RESULTS, "time_to_return"))
     try:
         args, overrides = parser.parse_known_args()
@@ -204,15 +220,26 @@ def main() -> None:
     name = f"{args.env}-{args.preset}-{device.replace(' ', '_')}-{stamp}-{os.getpid()}"
     run_dir = os.path.join(args.out, name)
     config = dataclasses.replace(config, output_dir=run_dir)
+    progress = os.path.join(run_dir, "progress.csv")
+    reached = []  # set once --stop-when-reached has ended the run
+
+    def every_seed_reached(chunk: int) -> bool:
+        if args.stop_when_reached and reached_by_all(progress, args.target, args.seeds):
+            reached.append(chunk)
+        return bool(reached)
+
     started = time.perf_counter()
     try:
         result = run.start(
-            config, console=Console(stderr=True), stop_by=started + args.budget_s, checkpoints=False
+            config,
+            console=Console(stderr=True),
+            should_stop=every_seed_reached,
+            stop_by=started + args.budget_s,
+            checkpoints=False,
         )
     except ConfigError as e:
         fail(str(e))
     policies = write_policies(run_dir, config, result.carry, result.env_steps[-1])
-    progress = os.path.join(run_dir, "progress.csv")
     hits, finals, bests, mean = (
         first_reaching(progress, args.target),
         final_returns(progress),
@@ -229,7 +256,8 @@ def main() -> None:
         jax=jax.__version__,
         target=args.target,
         budget_s=args.budget_s,
-        stopped_by_budget=result.stopped_by is not None,
+        stopped_by_budget=result.stopped_by is not None and not reached,
+        stopped_when_reached=bool(reached),
         env_steps_done=result.env_steps[-1],
         seeds={
             str(s): dict(final_return=finals[s], best=bests[s], reached=hits.get(s)) for s in sorted(finals)
