@@ -17,8 +17,9 @@ from rich.console import Console
 
 import envs
 from envs import wrappers
-from sac_jax import load_policy, run
+from sac_jax import export_policy, load_policy, run
 from sac_jax.tools import play, plot
+from sac_jax.tools.policy import load_policy_file
 
 
 @pytest.fixture(scope="module")
@@ -86,6 +87,41 @@ def test_play_refuses_bad_input_on_one_line(trained, tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert exit_info.value.code == 2 and len(err.splitlines()) == 1 and fragment in err, err
     assert not (trained / "videos").exists()
+
+
+def test_a_policy_file_acts_as_its_run_does_and_plays(trained, tmp_path, capsys):
+    path = export_policy(str(trained), str(tmp_path / "policies" / "pendulum.npz"), seed_index=1)
+    from_file, from_run = load_policy_file(path), load_policy(str(trained), seed_index=1)
+    obs = jax.random.normal(jax.random.PRNGKey(4), (64, 3))
+    np.testing.assert_allclose(np.asarray(from_file(obs)), np.asarray(from_run(obs)), rtol=1e-5, atol=1e-5)
+    assert (from_file.env_steps, from_file.seed) == (3000, 1)
+    assert from_file.config.env == "pendulum" and from_file.config.episode_length == 200  # the env's preset
+    play.main([path, "--episodes", "2", "--no-video"])
+    out = capsys.readouterr().out
+    assert "pendulum: policy of seed 1 at 3,000 env steps; 2 deterministic episodes: return mean" in out
+    assert "length mean 200" in out
+    assert sorted(os.listdir(tmp_path / "policies")) == ["pendulum.npz"]  # no video asked, none written
+
+
+def test_play_refuses_a_bad_policy_file_on_one_line(trained, tmp_path, capsys):
+    path = export_policy(str(trained), str(tmp_path / "pendulum.npz"))
+    with np.load(path) as data:
+        params = {name: data[name] for name in data.files}
+    np.savez(tmp_path / "bogus-env.npz", **{**params, "env": np.array("bogus")})
+    (tmp_path / "not-a-policy.npz").write_bytes(b"not a zip file")
+    cases = [
+        ([path, "--checkpoint", "2000"], "--checkpoint picks from a run directory"),
+        ([path, "--seed-index", "0"], "--seed-index picks from a run directory"),
+        ([str(tmp_path / "missing.npz")], "cannot be read as a policy (No such file or directory)"),
+        ([str(tmp_path / "not-a-policy.npz")], "cannot be read as a policy"),
+        ([str(tmp_path / "bogus-env.npz")], "unknown environment 'bogus'"),
+    ]
+    for argv, fragment in cases:
+        with pytest.raises(SystemExit) as exit_info:
+            play.main([*argv, "--no-video"])
+        err = capsys.readouterr().err.strip()
+        assert exit_info.value.code == 2 and len(err.splitlines()) == 1 and fragment in err, err
+    assert not (tmp_path / "videos").exists()
 
 
 def test_plot_compares_runs_in_png_and_svg(trained, tmp_path, capsys):

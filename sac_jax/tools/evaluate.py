@@ -18,9 +18,9 @@ import importlib.metadata
 import json
 import os
 import sys
-import zipfile
 from typing import NamedTuple
 
+from sac_jax.tools import policy_file
 from sac_jax.validation import ConfigError
 
 
@@ -122,28 +122,11 @@ def _from_run(args) -> Evaluated:
 
 def _from_file(args) -> Evaluated:
     """The policy in an exported .npz file, run with NumPy alone."""
-    from sac_jax.tools.numpy_policy import NumpyPolicy
-
-    for flag, value in (("--checkpoint", args.checkpoint), ("--seed-index", args.seed_index)):
-        if value is not None:
-            raise ConfigError(f"{flag} picks from a run directory; {args.source} is one policy already")
-    try:
-        policy = NumpyPolicy(args.source)
-        task = str(policy.params["env"])
-        env_steps, seed = int(policy.params["env_steps"]), int(policy.params["seed"])
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
-        reason = e.strerror if isinstance(e, OSError) and e.strerror else str(e).split(". ")[0]
-        raise ConfigError(
-            f"{args.source} cannot be read as a policy ({reason}); pass a file that export wrote"
-        ) from None
-    _check_task(task, args.source)
-    horizon = policy.time_feature_horizon
-    return Evaluated(task, policy, env_steps, seed, bool(horizon), horizon or None)
-
-
-def _is_policy_file(source: str) -> bool:
-    """Whether RUN_DIR names a policy file (POLICY.npz) rather than a run directory."""
-    return source.endswith(".npz")
+    policy_file.refuse_run_flags(args.source, checkpoint=args.checkpoint, seed_index=args.seed_index)
+    read = policy_file.PolicyFile(args.source)
+    _check_task(read.env, args.source)
+    horizon = read.time_feature_horizon
+    return Evaluated(read.env, read.policy, read.env_steps, read.seed, bool(horizon), horizon or None)
 
 
 def _outputs(args, evaluated: Evaluated) -> tuple[int, str]:
@@ -153,7 +136,7 @@ def _outputs(args, evaluated: Evaluated) -> tuple[int, str]:
 
     if args.json and os.path.exists(args.json):
         raise ConfigError(f"--json {args.json} already exists; choose a new path")
-    if _is_policy_file(args.source):
+    if policy_file.is_policy_file(args.source):
         directory = os.path.join(os.path.dirname(os.path.abspath(args.source)), "evaluations")
         name = f"{os.path.basename(args.source)[: -len('.npz')]}.json"
     else:
@@ -188,7 +171,7 @@ def main(argv: list[str] | None = None) -> None:
                 raise ConfigError(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
         if args.seed < 0:  # Gymnasium refuses a negative reset seed, after the policy has loaded
             raise ConfigError(f"--seed must be an integer >= 0, got {args.seed}")
-        if _is_policy_file(args.source):
+        if policy_file.is_policy_file(args.source):
             evaluated = _from_file(args)
         else:
             args.seed_index = args.seed_index or 0
@@ -208,7 +191,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     report = evaluate(evaluated.task, evaluated.act, args.episodes, args.seed, episode_length)
     print(table(report))
-    source = "policy_file" if _is_policy_file(args.source) else "run_dir"
+    source = "policy_file" if policy_file.is_policy_file(args.source) else "run_dir"
     result = {
         source: os.path.abspath(args.source),
         "env": evaluated.task,

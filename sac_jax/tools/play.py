@@ -2,7 +2,9 @@
 
 Runs deterministic episodes of the run's latest (or chosen) checkpoint on its environment, prints
 the mean, min and max return, and writes an MP4 of the first episode under RUN_DIR/videos/ (MuJoCo's
-renderer; `--no-video` skips it, `--html PATH` writes Brax's viewer for brax-* environments).
+renderer; `--no-video` skips it, `--html PATH` writes Brax's viewer for brax-* environments). In
+place of RUN_DIR, a policy file (POLICY.npz, as `export` or `benchmarks/perf/time_to_return.py`
+write one) plays on the task it names, its video under videos/ beside the file.
 MuJoCo is imported only once the flags are read (sac_jax.opengl): with `--no-video` it loads no
 OpenGL backend at all, and for a video it uses MUJOCO_GL's, EGL unless the variable is set.
 """
@@ -15,6 +17,7 @@ import os
 # OpenGL backend.
 from sac_jax.cli import Parser, check_int, check_output_file, fail
 from sac_jax.errors import ConfigError
+from sac_jax.tools import policy_file
 
 # Frames larger than this do not fit the MP4 encoder's levels, and a long episode of them not memory.
 MAX_FRAME_SIDE = 4096
@@ -22,9 +25,9 @@ MAX_FRAME_SIDE = 4096
 
 def _parser() -> Parser:
     parser = Parser(prog="python -m sac_jax.tools.play", description=__doc__)
-    parser.add_argument("run_dir")
+    parser.add_argument("run_dir", metavar="RUN_DIR", help="a run directory, or a policy file POLICY.npz")
     parser.add_argument("--checkpoint", type=int, help="env steps of the checkpoint (default: latest)")
-    parser.add_argument("--seed-index", type=int, default=0, help="which of the run's seeds")
+    parser.add_argument("--seed-index", type=int, help="which of the run's seeds (default: the first)")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--key", type=int, default=0, help="seed of the episodes' reset noise")
     parser.add_argument("--video", help="MP4 path (default RUN_DIR/videos/<steps>-seed<seed>.mp4)")
@@ -87,14 +90,22 @@ def main(argv: list[str] | None = None) -> None:
     from sac_jax.paths import free_path
     from sac_jax.tools import render
     from sac_jax.tools.playback import run_episodes
-    from sac_jax.tools.policy import load_policy
+    from sac_jax.tools.policy import load_policy, load_policy_file
 
     try:
-        policy = load_policy(args.run_dir, args.seed_index, args.checkpoint)
+        if policy_file.is_policy_file(args.run_dir):
+            policy_file.refuse_run_flags(args.run_dir, checkpoint=args.checkpoint, seed_index=args.seed_index)
+            policy = load_policy_file(args.run_dir)
+            stem = os.path.splitext(os.path.basename(args.run_dir))[0]
+            videos = os.path.join(os.path.dirname(os.path.abspath(args.run_dir)), "videos")
+            default_video = os.path.join(videos, f"{stem}.mp4")
+        else:
+            policy = load_policy(args.run_dir, args.seed_index or 0, args.checkpoint)
+            default_video = os.path.join(args.run_dir, "videos", f"{policy.env_steps}-seed{policy.seed}.mp4")
         env_name = policy.config.env
         if args.html:
             render.check_html(envs.make(env_name))
-        path = args.video or os.path.join(args.run_dir, "videos", f"{policy.env_steps}-seed{policy.seed}.mp4")
+        path = args.video or default_video
         if video:
             check_output_file("--video", path, make_dirs=True)
             render.check_context(render.scene(envs.make(env_name))[0])  # fails early: no model, no GL
