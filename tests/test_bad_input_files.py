@@ -292,7 +292,7 @@ CASES = [
     ("plot: binary", "plot", write("progress.csv", b"\xff\xfe\x00\x81"), PLOT, ["progress.csv", "restore"]),
     ("plot: progress.csv a dir", "plot", replace_by_directory("progress.csv"), PLOT, ["has no progress.csv"]),
     # play's and plot's command lines
-    ("play: no run dir", "play", None, [], ["missing run_dir", "--help"]),
+    ("play: no run dir", "play", None, [], ["missing RUN_DIR", "--help"]),
     ("play: a value missing", "play", None, ["{run}", "--episodes"], ["--episodes needs a value"]),
     (
         "play: not an integer",

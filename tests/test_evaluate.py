@@ -133,6 +133,8 @@ def test_evaluate_refuses_bad_input_on_one_line(inverted_pendulum_run, tmp_path,
     taken.write_text("kept\n")
     (tmp_path / "file").write_text("")
     cases = [
+        ([], "missing RUN_DIR"),
+        ([run_dir, "--episodes", "x"], "--episodes 'x' is not an integer"),
         ([str(tmp_path / "missing")], "no such directory"),
         ([str(other)], "'pendulum', which ports no Gymnasium task"),
         ([run_dir, "--episodes", "0"], "--episodes must be a positive integer"),

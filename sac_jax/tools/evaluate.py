@@ -13,13 +13,13 @@ evaluations/ beside it.
 
 from __future__ import annotations
 
-import argparse
 import importlib.metadata
 import json
 import os
 import sys
 from typing import NamedTuple
 
+from sac_jax.cli import Parser
 from sac_jax.tools import policy_file
 from sac_jax.validation import ConfigError
 
@@ -151,7 +151,7 @@ def _outputs(args, evaluated: Evaluated) -> tuple[int, str]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m sac_jax.tools.evaluate", description=__doc__)
+    parser = Parser(prog="python -m sac_jax.tools.evaluate", description=__doc__)
     parser.add_argument("source", metavar="RUN_DIR", help="a run directory, or a policy file POLICY.npz")
     parser.add_argument("--episodes", type=int, default=10, help="episodes per engine")
     parser.add_argument("--seed", type=int, default=0, help="reset seeds: Gymnasium's seed+i, MJX's key")
@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--json", help="where to write the results (default: evaluations/ in RUN_DIR or beside POLICY.npz)"
     )
-    args = parser.parse_args(argv)
+    args = parser.parse_or_fail(argv)
     try:
         for name in ("episodes", "episode_length"):
             value = getattr(args, name)
