@@ -224,7 +224,7 @@ def main() -> None:
     reached = []  # set once --stop-when-reached has ended the run
 
     def every_seed_reached(chunk: int) -> bool:
-        if args.stop_when_reached and reached_by_all(progress, args.target, args.seeds):
+        if reached_by_all(progress, args.target, args.seeds):
             reached.append(chunk)
         return bool(reached)
 
@@ -233,7 +233,7 @@ def main() -> None:
         result = run.start(
             config,
             console=Console(stderr=True),
-            should_stop=every_seed_reached,
+            should_stop=every_seed_reached if args.stop_when_reached else None,
             stop_by=started + args.budget_s,
             checkpoints=False,
         )

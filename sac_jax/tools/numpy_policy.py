@@ -34,18 +34,17 @@ _SELU_ALPHA = 1.6732632423543772
 _SELU_SCALE = 1.0507009873554805
 
 
-def _elu(x):
-    return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
-
-
-# The activations of sac_jax.core.networks as Flax defines them (GELU is its tanh approximation).
+# The activations of sac_jax.core.networks as Flax defines them (GELU is its tanh approximation),
+# written against an array module `xp` (NumPy here; jax.numpy where sac_jax jits this pass).
 ACTIVATIONS = {
-    "relu": lambda x: np.maximum(x, 0),
-    "tanh": np.tanh,
-    "elu": _elu,
-    "selu": lambda x: _SELU_SCALE * np.where(x > 0, x, _SELU_ALPHA * np.expm1(np.minimum(x, 0))),
-    "gelu": lambda x: 0.5 * x * (1 + np.tanh(np.sqrt(2 / np.pi).astype(x.dtype) * (x + 0.044715 * x**3))),
-    "silu": lambda x: x * (0.5 + 0.5 * np.tanh(0.5 * x)),  # x * sigmoid(x), without exp's overflow
+    "relu": lambda x, xp: xp.maximum(x, 0),
+    "tanh": lambda x, xp: xp.tanh(x),
+    "elu": lambda x, xp: xp.where(x > 0, x, xp.expm1(xp.minimum(x, 0))),
+    "selu": lambda x, xp: _SELU_SCALE * xp.where(x > 0, x, _SELU_ALPHA * xp.expm1(xp.minimum(x, 0))),
+    "gelu": lambda x, xp: (
+        0.5 * x * (1 + xp.tanh(xp.asarray(np.sqrt(2 / np.pi), x.dtype) * (x + 0.044715 * x**3)))
+    ),
+    "silu": lambda x, xp: x * (0.5 + 0.5 * xp.tanh(0.5 * x)),  # x * sigmoid(x), without exp's overflow
 }
 
 
@@ -58,18 +57,19 @@ def load(path: str) -> dict:
     return params
 
 
-def act(params: dict, obs: np.ndarray) -> np.ndarray:
-    """The action (..., action_size) for observations (..., input_size), as float32."""
+def act(params: dict, obs: np.ndarray, xp=np) -> np.ndarray:
+    """The action (..., action_size) for observations (..., input_size), as float32; `xp` the
+    array module (jax.numpy traces the same pass)."""
     activation = ACTIVATIONS[str(params["activation"])]
-    x = (np.asarray(obs, np.float32) - params["obs_mean"]) / params["obs_std"]
-    x = np.clip(x, -params["obs_clip"], params["obs_clip"])
+    x = (xp.asarray(obs, np.float32) - params["obs_mean"]) / params["obs_std"]
+    x = xp.clip(x, -params["obs_clip"], params["obs_clip"])
     layers = int(params["layers"])
     for i in range(layers):
         x = x @ params[f"kernel_{i}"] + params[f"bias_{i}"]
         if i < layers - 1:
-            x = activation(x)
+            x = activation(x, xp)
     low, high = params["action_low"], params["action_high"]
-    return (high + low) / 2 + (high - low) / 2 * np.tanh(x)
+    return (high + low) / 2 + (high - low) / 2 * xp.tanh(x)
 
 
 class NumpyPolicy:

@@ -25,7 +25,7 @@ from sac_jax.loop.trainer import agent_keys, wrap_for_training
 from sac_jax.presets import preset
 from sac_jax.run.checkpoint import CheckpointError, CheckpointStore, UnreadableCheckpoint
 from sac_jax.run.saved_config import load_config
-from sac_jax.tools import policy_file
+from sac_jax.tools import numpy_policy, policy_file
 from sac_jax.validation import ConfigError, validate
 
 
@@ -100,20 +100,9 @@ def load_policy(run_dir: str, seed_index: int = 0, checkpoint: int | None = None
     )
 
 
-# numpy_policy's activations in JAX: Flax's own (GELU its tanh approximation), as training used.
-_ACTIVATIONS = {
-    "relu": jax.nn.relu,
-    "tanh": jnp.tanh,
-    "elu": jax.nn.elu,
-    "selu": jax.nn.selu,
-    "gelu": functools.partial(jax.nn.gelu, approximate=True),
-    "silu": jax.nn.silu,
-}
-
-
 def load_policy_file(path: str) -> Policy:
     """The policy in a file `export_policy` wrote (POLICY.npz), as `load_policy`'s jitted function:
-    numpy_policy's forward pass in JAX, so that it runs batched episodes on the project's MJX
+    numpy_policy's forward pass under jit, so that it runs batched episodes on the project's MJX
     task. Its config holds what the file says of training (the task, and the time feature's
     horizon as the episode length); the rest is the env's preset. ConfigError, on one line, for a
     file that is not such a policy."""
@@ -123,20 +112,8 @@ def load_policy_file(path: str) -> Policy:
     except envs.UnknownEnvError as e:
         raise ConfigError(f"{path}: {e}") from None
     params = read.policy.params
-    layers = int(params["layers"])
-    weights = [(jnp.asarray(params[f"kernel_{i}"]), jnp.asarray(params[f"bias_{i}"])) for i in range(layers)]
-    activation = _ACTIVATIONS[str(params["activation"])]
-    obs_mean, obs_std, obs_clip = (jnp.asarray(params[k]) for k in ("obs_mean", "obs_std", "obs_clip"))
-    low, high = jnp.asarray(params["action_low"]), jnp.asarray(params["action_high"])
-
-    @jax.jit
-    def act(obs: jax.Array) -> jax.Array:
-        x = jnp.clip((obs - obs_mean) / obs_std, -obs_clip, obs_clip)
-        for i, (kernel, bias) in enumerate(weights):
-            x = x @ kernel + bias
-            if i < layers - 1:
-                x = activation(x)
-        return (high + low) / 2 + (high - low) / 2 * jnp.tanh(x)
+    # numpy_policy's own forward pass, traced with jax.numpy: one definition of what a file does.
+    act = jax.jit(functools.partial(numpy_policy.act, params, xp=jnp))
 
     horizon = read.time_feature_horizon
     # The file does not record the episode length unless the time feature counted it down: the
