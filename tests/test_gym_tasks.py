@@ -10,8 +10,7 @@ import pytest
 
 import envs
 from envs import wrappers
-from envs.originals import GYMNASIUM_IDS as GYM_IDS
-from envs.originals import termination_cause
+from envs.originals import make_gymnasium, termination_cause
 
 # Gymnasium's observation and action sizes with default options (v5; Ant also v4).
 SIZES = {
@@ -32,10 +31,10 @@ def test_sizes_and_control_range_match_gymnasium_v5(task):
     assert (env.observation_size, env.action_size) == SIZES[task]
     assert env.backend == "mjx"
     low, high = wrappers.action_bounds(env)
-    space = gym.make(GYM_IDS[task]).action_space
+    space = make_gymnasium(task).action_space
     np.testing.assert_allclose(low, space.low, rtol=1e-7)
     np.testing.assert_allclose(high, space.high, rtol=1e-7)
-    assert gym.make(GYM_IDS[task]).observation_space.shape == (env.observation_size,)
+    assert make_gymnasium(task).observation_space.shape == (env.observation_size,)
 
 
 @pytest.mark.parametrize("task", sorted(SIZES))
@@ -189,7 +188,7 @@ def _playground_installed() -> bool:
 def test_termination_cause_names_the_bound_gymnasium_terminated_on(task, index, value, cause):
     """From a state with qpos[index] = value past one bound, one step of Gymnasium's own task
     terminates, and its terminal observation tells which bound."""
-    env = gym.make(GYM_IDS[task])
+    env = make_gymnasium(task)
     healthy, _ = env.reset(seed=0)
     assert termination_cause(task, healthy) == "unknown"
     qpos = env.unwrapped.init_qpos.copy()
