@@ -58,6 +58,7 @@ def test_evaluate_reports_both_engines_and_never_overwrites(inverted_pendulum_ru
     assert "Gymnasium (MuJoCo C)" in out and "project (MJX)" in out and "at 1,000 env steps" in out
     assert report["gymnasium_id"] == "InvertedPendulum-v5" and report["episode_length"] == 1000
     assert report["checkpoint_env_steps"] == 1000 and report["versions"]["gymnasium"]
+    assert report["run_dir"] == ".."  # relative to the results file, RUN_DIR/evaluations/
     for engine in ("gymnasium", "mjx"):
         check_episodes(report[engine], 1000)
     assert_engines_agree(report)
@@ -89,7 +90,7 @@ def test_evaluate_an_exported_policy_file_with_numpy(inverted_pendulum_run, tmp_
     )
     out, report = run_evaluate([policy, "--episodes", str(EPISODES)], capsys)
     assert "inverted_pendulum: policy of seed 0 at 1,000 env steps" in out
-    assert report["policy_file"] == policy and "run_dir" not in report
+    assert report["policy_file"] == os.path.join("..", "policy.npz") and "run_dir" not in report
     assert report["checkpoint_env_steps"] == 1000 and report["gymnasium_id"] == "InvertedPendulum-v5"
     assert os.path.exists(tmp_path / "exported" / "evaluations" / "policy.json")
     for engine in ("gymnasium", "mjx"):

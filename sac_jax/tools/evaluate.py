@@ -193,7 +193,9 @@ def main(argv: list[str] | None = None) -> None:
     print(table(report))
     source = "policy_file" if policy_file.is_policy_file(args.source) else "run_dir"
     result = {
-        source: os.path.abspath(args.source),
+        # relative to the results file, so a committed evaluation still names its policy where
+        # the repository is cloned, and names no directory of the machine that ran it
+        source: os.path.relpath(os.path.abspath(args.source), os.path.dirname(os.path.abspath(path))),
         "env": evaluated.task,
         "gymnasium_id": gymnasium_id(evaluated.task),
         "checkpoint_env_steps": evaluated.env_steps,
