@@ -134,9 +134,10 @@ SETTINGS: dict[str, dict] = {
     # matmuls in TF32 (at batch 4,096 and 512 units the update is compute-bound; on Ant's
     # precision study TF32 learned as well as float32 within the seeds' spread,
     # benchmarks/ABLATIONS.md; `--matmul-precision highest` restores float32). On one H200 its 3
-    # seeds' mean reached 10,000 on HalfCheetah in 555 s with float32 networks, and 3,911 on Ant
-    # in 600 s with TF32 ones, compile included (benchmarks/RESULTS.md, "Time to a return"); its
-    # tuning for Ant goes on in benchmarks/NOTES.md.
+    # seeds' mean reached 10,000 on HalfCheetah in 274 s and 5,000 on `ant-v4` in 486 s, compile
+    # included; on `ant` (v5, with contact forces) its best mean in 600 s was 3,911
+    # (benchmarks/RESULTS.md, "Time to a return"). Its tuning for `ant` goes on in
+    # benchmarks/NOTES.md.
     "fast": dict(
         num_envs=1024,
         updates_per_step=8,
