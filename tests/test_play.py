@@ -177,6 +177,26 @@ def test_play_without_a_working_opengl_backend_says_so_on_one_line(tmp_path):
     assert "Traceback" not in result.stderr
 
 
+def test_play_with_glfw_and_no_display_names_the_cause_on_one_line(trained):
+    """GLFW reports a missing display as Python warnings before MuJoCo fails: they become the reason
+    in play's one line, not two warnings printed before it."""
+    pytest.importorskip("glfw")
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env["MUJOCO_GL"] = "glfw"
+    result = subprocess.run(
+        [sys.executable, "-m", "sac_jax.tools.play", str(trained), "--episodes", "1"],
+        capture_output=True,
+        text=True,
+        cwd=runs.ROOT,
+        env=env,
+    )
+    assert result.returncode == 2, result.stderr[-2000:]
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: cannot render (GLFW: "), lines
+    assert "DISPLAY" in lines[0] and "b'" not in lines[0] and "--no-video" in lines[0]
+    assert not (trained / "videos").exists()
+
+
 # play.main in a fresh interpreter, then the OpenGL modules that interpreter imported.
 NO_VIDEO = """
 import json, os, sys

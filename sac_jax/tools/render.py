@@ -8,6 +8,7 @@ backend at all without one (sac_jax.opengl).
 
 from __future__ import annotations
 
+import re
 import warnings
 from collections.abc import Callable, Sequence
 
@@ -64,14 +65,30 @@ def check_context(mj_model) -> None:
 def _renderer(mj_model, width: int, height: int):
     import mujoco
 
-    try:
-        return mujoco.Renderer(mj_model, height, width)
-    except Exception as e:  # no OpenGL context on this machine
-        reason = (str(e).splitlines() or [""])[0]
-        raise ConfigError(
-            f"cannot render ({type(e).__name__}: {reason}); set MUJOCO_GL=egl "
-            "(GPU driver or Mesa libEGL) or MUJOCO_GL=osmesa (apt install libosmesa6), or pass --no-video"
-        ) from None
+    # GLFW reports a failure as Python warnings before MuJoCo raises (no DISPLAY, then "not
+    # initialized"): held back here, the first becomes part of the one-line error, which it explains
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            renderer = mujoco.Renderer(mj_model, height, width)
+        except Exception as e:  # no OpenGL context on this machine
+            reason = (str(e).splitlines() or [""])[0]
+            first = next((w for w in caught if w.category.__name__ == "GLFWError"), None)
+            cause = f"GLFW: {_glfw_description(str(first.message))}; " if first is not None else ""
+            raise ConfigError(
+                f"cannot render ({cause}{type(e).__name__}: {reason}); set MUJOCO_GL=egl (GPU driver "
+                "or Mesa libEGL) or MUJOCO_GL=osmesa (apt install libosmesa6), or pass --no-video"
+            ) from None
+    for w in caught:  # a renderer that started: its warnings, if any, as they were
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return renderer
+
+
+def _glfw_description(message: str) -> str:
+    """GLFW's description without the code and the bytes' quotes around it: "(65550) b'X11: ...'"
+    becomes "X11: ..."."""
+    match = re.fullmatch(r"\(\d+\) b?(['\"])(.*)\1", message)
+    return match.group(2) if match else message
 
 
 def write_mp4(path: str, images: Sequence[np.ndarray], fps: float) -> None:
