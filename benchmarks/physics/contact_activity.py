@@ -2,15 +2,18 @@
 
     python benchmarks/physics/contact_activity.py --task ant
     python benchmarks/physics/contact_activity.py --task ant --policy runs/ant-20261214-010000
+    python benchmarks/physics/contact_activity.py --task ant-v4 --policy \
+        benchmarks/results/time_to_return/ant-v4-fast-NVIDIA_H200-86e31b2/policies/seed-1.npz
 
 MJX computes every candidate contact of the model in every solve, active or not, and each one adds
 rows to the constraint solver (four per contact for a pyramidal cone of dimension 3). Gymnasium's Ant
 lets all 13 body geoms touch the floor (25 candidate contacts, since a capsule against a plane gives
 two); Brax's Ant keeps the 4 feet. Dropping a contact pair only changes the physics in states where
 that pair would be active, so this measures, over auto-resetting episodes of uniform random actions
-(or of a trained run's deterministic policy), how often each pair is within its contact margin in
-the states the policy acts in (every state an episode passes through except the terminal one; the
-project's tasks end an episode as soon as it is unhealthy, so these are the healthy states).
+(or of a trained run's deterministic policy, or a policy file's), how often each pair is within its
+contact margin in the states the policy acts in (every state an episode passes through except the
+terminal one; the project's tasks end an episode as soon as it is unhealthy, so these are the
+healthy states).
 Prints a table last and writes JSON to benchmarks/results/.
 """
 
@@ -53,6 +56,17 @@ def rollout(env, policy, batch: int, steps: int, key):
     return run(key)
 
 
+def _policy_name(source: str) -> str:
+    """A name for the results file: the run directory's, or for RUN/policies/seed-S.npz, RUN-seed-S
+    (one file per policy, whichever run it came from)."""
+    path = os.path.abspath(source)
+    stem = os.path.basename(path).removesuffix(".npz")
+    parent = os.path.dirname(path)
+    if source.endswith(".npz") and os.path.basename(parent) == "policies":
+        return f"{os.path.basename(os.path.dirname(parent))}-{stem}"
+    return stem
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -60,7 +74,9 @@ def main() -> None:
     parser.add_argument("--task", default="ant")
     parser.add_argument("--envs", type=int, default=32)
     parser.add_argument("--steps", type=int, default=1000, help="env steps per environment")
-    parser.add_argument("--policy", metavar="RUN_DIR", help="act with this run's trained policy")
+    parser.add_argument(
+        "--policy", metavar="RUN_DIR", help="act with this run's trained policy, or a policy file's (.npz)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=os.path.join(RESULTS))
     args = parser.parse_args()
@@ -70,9 +86,19 @@ def main() -> None:
         raise SystemExit(f"--task {args.task}: contact activity is measured on the project's MJX tasks")
     policy = None
     if args.policy:
-        from sac_jax.tools.policy import load_policy
+        from sac_jax.errors import ConfigError
+        from sac_jax.tools.policy import load_policy, load_policy_file
+        from sac_jax.tools.policy_file import is_policy_file
 
-        policy = jax.vmap(load_policy(args.policy))
+        try:
+            loaded = (load_policy_file if is_policy_file(args.policy) else load_policy)(args.policy)
+        except ConfigError as e:
+            raise SystemExit(f"error: {e}") from None
+        if loaded.config.env != args.task:
+            raise SystemExit(
+                f"error: --policy {args.policy} acts on {loaded.config.env}; pass --task {loaded.config.env}"
+            )
+        policy = jax.vmap(loaded)
     model = env.mj_model
     contact = jax.jit(env.reset)(jax.random.PRNGKey(0)).pipeline_state._impl.contact
     geoms = np.asarray(contact.geom)
@@ -107,7 +133,7 @@ def main() -> None:
         jax=jax.__version__,
     )
     os.makedirs(args.out, exist_ok=True)
-    tag = "random" if policy is None else "policy"
+    tag = "random" if policy is None else "policy-" + _policy_name(args.policy)
     path = os.path.join(args.out, f"contact_activity-{args.task}-{tag}.json")
     with open(path, "w") as f:
         json.dump(dict(meta=meta, rows=table), f, indent=2)
