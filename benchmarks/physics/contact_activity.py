@@ -30,6 +30,8 @@ import numpy as np
 import envs
 from benchmarks.common import RESULTS, commit, device_name
 from envs import wrappers
+from envs.originals import GYMNASIUM_IDS
+from sac_jax.cli import fail
 
 
 def rollout(env, policy, batch: int, steps: int, key):
@@ -81,9 +83,13 @@ def main() -> None:
     parser.add_argument("--out", default=os.path.join(RESULTS))
     args = parser.parse_args()
 
-    env = envs.make(args.task)
+    try:
+        env = envs.make(args.task)
+    except envs.UnknownEnvError as e:
+        fail(str(e))
     if not hasattr(env, "mj_model"):
-        raise SystemExit(f"--task {args.task}: contact activity is measured on the project's MJX tasks")
+        ported = ", ".join(GYMNASIUM_IDS)
+        fail(f"--task {args.task}: contact activity is measured on the project's MJX tasks ({ported})")
     policy = None
     if args.policy:
         from sac_jax.errors import ConfigError
@@ -93,11 +99,9 @@ def main() -> None:
         try:
             loaded = (load_policy_file if is_policy_file(args.policy) else load_policy)(args.policy)
         except ConfigError as e:
-            raise SystemExit(f"error: {e}") from None
+            fail(str(e))
         if loaded.config.env != args.task:
-            raise SystemExit(
-                f"error: --policy {args.policy} acts on {loaded.config.env}; pass --task {loaded.config.env}"
-            )
+            fail(f"--policy {args.policy} acts on {loaded.config.env}; pass --task {loaded.config.env}")
         policy = jax.vmap(loaded)
     model = env.mj_model
     contact = jax.jit(env.reset)(jax.random.PRNGKey(0)).pipeline_state._impl.contact
