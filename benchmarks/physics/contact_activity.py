@@ -32,6 +32,7 @@ from benchmarks.common import RESULTS, commit, device_name
 from envs import wrappers
 from envs.originals import GYMNASIUM_IDS
 from sac_jax.cli import fail
+from sac_jax.tools.policy_file import is_policy_file
 
 
 def rollout(env, policy, batch: int, steps: int, key):
@@ -64,7 +65,7 @@ def _policy_name(source: str) -> str:
     path = os.path.abspath(source)
     stem = os.path.basename(path).removesuffix(".npz")
     parent = os.path.dirname(path)
-    if source.endswith(".npz") and os.path.basename(parent) == "policies":
+    if is_policy_file(source) and os.path.basename(parent) == "policies":
         return f"{os.path.basename(os.path.dirname(parent))}-{stem}"
     return stem
 
@@ -94,7 +95,6 @@ def main() -> None:
     if args.policy:
         from sac_jax.errors import ConfigError
         from sac_jax.tools.policy import load_policy, load_policy_file
-        from sac_jax.tools.policy_file import is_policy_file
 
         try:
             loaded = (load_policy_file if is_policy_file(args.policy) else load_policy)(args.policy)

@@ -137,12 +137,10 @@ def _outputs(args, evaluated: Evaluated) -> tuple[int, str]:
     if args.json and os.path.exists(args.json):
         raise ConfigError(f"--json {args.json} already exists; choose a new path")
     if policy_file.is_policy_file(args.source):
-        directory = os.path.join(os.path.dirname(os.path.abspath(args.source)), "evaluations")
-        name = f"{os.path.basename(args.source)[: -len('.npz')]}.json"
+        default = policy_file.beside(args.source, "evaluations", ".json")
     else:
-        directory = os.path.join(args.source, "evaluations")
-        name = f"{evaluated.env_steps}-seed{evaluated.seed}.json"
-    path = args.json or free_path(os.path.join(directory, name))
+        default = os.path.join(args.source, "evaluations", f"{evaluated.env_steps}-seed{evaluated.seed}.json")
+    path = args.json or free_path(default)
     try:
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     except OSError as e:

@@ -96,9 +96,7 @@ def main(argv: list[str] | None = None) -> None:
         if policy_file.is_policy_file(args.run_dir):
             policy_file.refuse_run_flags(args.run_dir, checkpoint=args.checkpoint, seed_index=args.seed_index)
             policy = load_policy_file(args.run_dir)
-            stem = os.path.splitext(os.path.basename(args.run_dir))[0]
-            videos = os.path.join(os.path.dirname(os.path.abspath(args.run_dir)), "videos")
-            default_video = os.path.join(videos, f"{stem}.mp4")
+            default_video = policy_file.beside(args.run_dir, "videos", ".mp4")
         else:
             policy = load_policy(args.run_dir, args.seed_index or 0, args.checkpoint)
             default_video = os.path.join(args.run_dir, "videos", f"{policy.env_steps}-seed{policy.seed}.mp4")

@@ -4,6 +4,7 @@ line. NumPy only, so a tool can ask before it imports JAX or MuJoCo."""
 
 from __future__ import annotations
 
+import os
 import zipfile
 
 from sac_jax.errors import ConfigError
@@ -13,6 +14,13 @@ from sac_jax.tools.numpy_policy import NumpyPolicy
 def is_policy_file(source: str) -> bool:
     """Whether a tool's RUN_DIR argument names a policy file rather than a run directory."""
     return source.endswith(".npz")
+
+
+def beside(path: str, folder: str, extension: str) -> str:
+    """Where a tool writes what it makes of the policy file `path` (an evaluation, a video):
+    FOLDER/<the file's name><extension>, in the file's own directory."""
+    stem = os.path.basename(path).removesuffix(".npz")
+    return os.path.join(os.path.dirname(os.path.abspath(path)), folder, stem + extension)
 
 
 class PolicyFile:
